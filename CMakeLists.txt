@@ -1,0 +1,58 @@
+cmake_minimum_required(VERSION 3.22)
+project(memoryvam VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "" FORCE)
+endif()
+
+option(MVAM_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(MVAM_BUILD_BENCH "Build the Google Benchmark programs" ON)
+option(MVAM_USE_CCACHE "Compile through ccache when it is installed" ON)
+
+# ccache must tolerate precompiled headers, or every PCH user misses the cache.
+find_program(CCACHE_PROGRAM ccache)
+if(MVAM_USE_CCACHE AND CCACHE_PROGRAM)
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${CMAKE_COMMAND} -E env
+      CCACHE_SLOPPINESS=pch_defines,time_macros,include_file_mtime,include_file_ctime
+      ${CCACHE_PROGRAM})
+endif()
+
+list(APPEND CMAKE_MODULE_PATH ${PROJECT_SOURCE_DIR}/cmake)
+include(MvamDependencies)
+include(MvamArea)
+
+# Per-area static libraries; dependencies point one way (DESIGN.md, Layout) and
+# the linker enforces it, because an area links only the areas it names.
+mvam_area(core LIBS Torch::Torch spdlog::spdlog fmt::fmt nlohmann_json::nlohmann_json
+          tomlplusplus::tomlplusplus ${CMAKE_DL_LIBS})
+mvam_area(nn DEPS core)
+mvam_area(memory DEPS nn)
+mvam_area(diffusion DEPS nn)
+mvam_area(backbone DEPS memory diffusion)
+mvam_area(policy DEPS backbone)
+mvam_area(data DEPS core LIBS mvam::hdf5)
+mvam_area(sim NO_PCH DEPS core LIBS mujoco::mujoco mvam::gl mvam::av PNG::PNG)
+mvam_area(train DEPS policy data)
+mvam_area(eval DEPS train sim mvam::plot)
+
+# The one library target users link: every area that has sources.
+add_library(memoryvam INTERFACE)
+foreach(area IN LISTS MVAM_AREAS)
+  target_link_libraries(memoryvam INTERFACE mvam_${area})
+endforeach()
+add_library(memoryvam::memoryvam ALIAS memoryvam)
+
+add_subdirectory(tools/memoryvam)
+
+if(MVAM_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(MVAM_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()

@@ -1,0 +1,43 @@
+# mvam_area(NAME [NO_PCH] [DEPS area... or target...] [LIBS target...])
+# Builds src/NAME/*.cpp into the static library mvam_NAME. An area without sources yet is skipped.
+# NO_PCH: the area does not use libtorch (sim), so its files skip the 570 MB precompiled header.
+set(MVAM_AREAS "" CACHE INTERNAL "")
+set(MVAM_PCH_HEADERS <torch/torch.h> <string> <vector> <memory> <optional> <unordered_map>)
+
+function(mvam_area name)
+  cmake_parse_arguments(A "NO_PCH" "" "DEPS;LIBS" ${ARGN})
+  file(GLOB srcs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/${name}/*.cpp)
+  if(NOT srcs)
+    return()
+  endif()
+  add_library(mvam_${name} STATIC ${srcs})
+  target_include_directories(mvam_${name} PUBLIC
+      $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>
+      PRIVATE ${PROJECT_SOURCE_DIR}/src)
+  target_compile_definitions(mvam_${name} PUBLIC MVAM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  target_compile_options(mvam_${name} PRIVATE -Wall -Wextra -Wno-unused-parameter)
+  foreach(dep IN LISTS A_DEPS)
+    if(TARGET mvam_${dep})
+      target_link_libraries(mvam_${name} PUBLIC mvam_${dep})
+    elseif(TARGET ${dep})
+      target_link_libraries(mvam_${name} PUBLIC ${dep})
+    endif()
+  endforeach()
+  target_link_libraries(mvam_${name} PUBLIC ${A_LIBS} Threads::Threads)
+  if(NOT A_NO_PCH)
+    mvam_use_pch(mvam_${name})
+  endif()
+  set_property(GLOBAL PROPERTY MVAM_NO_PCH_${name} ${A_NO_PCH})
+  set(MVAM_AREAS ${MVAM_AREAS} ${name} CACHE INTERNAL "")
+endfunction()
+
+# All targets share one precompiled <torch/torch.h> (parsing it costs ~18 s per TU otherwise).
+function(mvam_use_pch target)
+  if(NOT TARGET mvam_pch)
+    add_library(mvam_pch STATIC ${PROJECT_SOURCE_DIR}/cmake/pch.cpp)
+    target_link_libraries(mvam_pch PUBLIC Torch::Torch)
+    target_compile_definitions(mvam_pch PUBLIC MVAM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+    target_precompile_headers(mvam_pch PRIVATE ${MVAM_PCH_HEADERS})
+  endif()
+  target_precompile_headers(${target} REUSE_FROM mvam_pch)
+endfunction()

@@ -1,0 +1,45 @@
+# Every package here is a Debian package installed by scripts/setup.sh.
+find_package(Torch REQUIRED)
+if(NOT TARGET Torch::Torch)
+  add_library(Torch::Torch INTERFACE IMPORTED)
+  target_link_libraries(Torch::Torch INTERFACE ${TORCH_LIBRARIES})
+  target_include_directories(Torch::Torch INTERFACE ${TORCH_INCLUDE_DIRS})
+endif()
+find_package(fmt REQUIRED)
+find_package(spdlog REQUIRED)
+find_package(nlohmann_json REQUIRED)
+find_package(tomlplusplus REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(mujoco REQUIRED)
+find_package(PNG REQUIRED)
+find_package(Threads REQUIRED)
+find_package(PkgConfig REQUIRED)
+
+# HDF5's C API; its compile definitions stay private to the data area.
+find_package(HDF5 REQUIRED COMPONENTS C)
+add_library(mvam::hdf5 INTERFACE IMPORTED)
+target_include_directories(mvam::hdf5 INTERFACE ${HDF5_INCLUDE_DIRS})
+target_link_libraries(mvam::hdf5 INTERFACE ${HDF5_C_LIBRARIES})
+
+# Headless GL: EGL surfaceless (preferred) and OSMesa (fallback); MuJoCo loads GL functions itself.
+pkg_check_modules(EGL REQUIRED IMPORTED_TARGET egl)
+pkg_check_modules(OSMESA REQUIRED IMPORTED_TARGET osmesa)
+add_library(mvam::gl INTERFACE IMPORTED)
+target_link_libraries(mvam::gl INTERFACE PkgConfig::EGL PkgConfig::OSMESA)
+
+# MP4 writing through FFmpeg's libraries.
+pkg_check_modules(AV REQUIRED IMPORTED_TARGET libavcodec libavformat libavutil libswscale)
+add_library(mvam::av INTERFACE IMPORTED)
+target_link_libraries(mvam::av INTERFACE PkgConfig::AV)
+
+# PNG plots through PLplot's C API (cairo driver).
+pkg_check_modules(PLPLOT REQUIRED IMPORTED_TARGET plplot)
+add_library(mvam::plot INTERFACE IMPORTED)
+target_link_libraries(mvam::plot INTERFACE PkgConfig::PLPLOT)
+
+if(MVAM_BUILD_TESTS)
+  find_package(GTest REQUIRED)
+endif()
+if(MVAM_BUILD_BENCH)
+  find_package(benchmark REQUIRED)
+endif()

@@ -1,0 +1,32 @@
+#pragma once
+// What `memoryvam doctor` reports about this process: libtorch build, the BLAS library actually loaded
+// (read from the process's loaded shared objects, so a reference-BLAS fallback is caught), threads, CUDA.
+#include <string>
+#include <vector>
+
+namespace mvam::core {
+
+struct BlasInfo {
+  std::string library;      ///< resolved path of the loaded BLAS shared object ("" if none found)
+  std::string vendor;       ///< "OpenBLAS", "reference", "MKL", "BLIS" or "unknown"
+  std::string details;      ///< e.g. OpenBLAS's config string
+  int threads = 0;          ///< BLAS threads where the library reports them
+  bool is_reference() const { return vendor == "reference"; }
+};
+
+struct SystemInfo {
+  std::string torch_version;
+  BlasInfo blas;
+  int intra_op_threads = 0;
+  int inter_op_threads = 0;
+  bool cuda_available = false;
+  int cuda_devices = 0;
+  std::vector<std::string> blas_candidates;  ///< every loaded object whose name mentions blas/lapack
+};
+
+SystemInfo system_info();
+
+/// Resolved paths of every shared object loaded into this process.
+std::vector<std::string> loaded_libraries();
+
+}  // namespace mvam::core

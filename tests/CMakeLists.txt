@@ -1,0 +1,34 @@
+include(GoogleTest)
+
+# One test program per area (tests/<area>/*_test.cpp), linked against that area only.
+# Labels come from the suite name: *Parity* -> parity, *Slow* -> slow; the sim area adds sim; the rest is unit.
+foreach(area IN LISTS MVAM_AREAS)
+  file(GLOB test_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${area}/*_test.cpp)
+  if(NOT test_srcs)
+    continue()
+  endif()
+  set(exe mvam_test_${area})
+  add_executable(${exe} ${test_srcs})
+  target_include_directories(${exe} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_link_libraries(${exe} PRIVATE mvam_${area} GTest::gtest GTest::gtest_main)
+  target_compile_definitions(${exe} PRIVATE
+      MVAM_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
+      MVAM_PYTHON="/usr/bin/python3")
+  get_property(no_pch GLOBAL PROPERTY MVAM_NO_PCH_${area})
+  if(NOT no_pch)
+    mvam_use_pch(${exe})
+  endif()
+  set(base_label unit)
+  if(area STREQUAL "sim")
+    set(base_label sim)
+  endif()
+  gtest_discover_tests(${exe} DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
+      WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
+      TEST_FILTER "-*Parity*:*Slow*" PROPERTIES LABELS "${base_label};${area}")
+  gtest_discover_tests(${exe} DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
+      WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
+      TEST_FILTER "*Parity*-*Slow*" PROPERTIES LABELS "parity;${area}")
+  gtest_discover_tests(${exe} DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
+      WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
+      TEST_FILTER "*Slow*" PROPERTIES LABELS "slow;${area}" TIMEOUT 1800)
+endforeach()

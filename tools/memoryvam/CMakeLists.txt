@@ -1,0 +1,5 @@
+file(GLOB cli_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+add_executable(memoryvam_cli ${cli_srcs})
+set_target_properties(memoryvam_cli PROPERTIES OUTPUT_NAME memoryvam RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bin)
+target_link_libraries(memoryvam_cli PRIVATE memoryvam::memoryvam CLI11::CLI11)
+mvam_use_pch(memoryvam_cli)

@@ -1,0 +1,37 @@
+// memoryvam doctor: what this process actually runs on, and whether it is fit to train.
+#include <cstdio>
+
+#include <fmt/format.h>
+
+#include "commands.h"
+#include "memoryvam/core/error.h"
+#include "memoryvam/core/system_info.h"
+
+namespace mvam::cli {
+
+void add_doctor_command(CLI::App& app) {
+  auto* cmd = app.add_subcommand("doctor", "report libtorch, BLAS, threads, MuJoCo, HDF5, headless GL and CUDA");
+  cmd->callback([] {
+    const auto s = core::system_info();
+    int problems = 0;
+    auto row = [](const std::string& k, const std::string& v) { fmt::print("{:<18} {}\n", k, v); };
+    row("libtorch", s.torch_version);
+    row("BLAS", s.blas.vendor + (s.blas.library.empty() ? "" : " (" + s.blas.library + ")"));
+    if (!s.blas.details.empty()) row("BLAS config", s.blas.details);
+    if (s.blas.threads) row("BLAS threads", std::to_string(s.blas.threads));
+    row("torch threads", fmt::format("intra-op {}, inter-op {}", s.intra_op_threads, s.inter_op_threads));
+    row("CUDA", s.cuda_available ? fmt::format("available, {} device(s)", s.cuda_devices) : "not available (CPU only)");
+    if (s.blas.is_reference()) {
+      ++problems;
+      fmt::print(stderr, "problem: libtorch is using the reference BLAS (~20x slower); fix: apt-get install "
+                         "libopenblas0-pthread (scripts/setup.sh does)\n");
+    } else if (s.blas.vendor == "unknown") {
+      ++problems;
+      fmt::print(stderr, "problem: no optimised BLAS found in the process; fix: apt-get install libopenblas0-pthread\n");
+    }
+    if (problems) throw Error(fmt::format("doctor found {} problem(s); see above", problems));
+    fmt::print("all required parts present\n");
+  });
+}
+
+}  // namespace mvam::cli

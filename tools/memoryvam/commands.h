@@ -1,0 +1,23 @@
+#pragma once
+// Every subcommand lives in its own cmd_<name>.cpp and only parses arguments and calls the library.
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+
+#include "memoryvam/core/config.h"
+
+namespace mvam::cli {
+
+/// --preset and repeated --set key=value, shared by every command that builds a model.
+struct PresetOptions {
+  std::string preset = "small";
+  std::vector<std::string> overrides;
+  void add_to(CLI::App* cmd, const std::string& default_preset = "small");
+  core::Config resolve() const;
+};
+
+void add_doctor_command(CLI::App& app);
+void add_info_command(CLI::App& app);
+
+}  // namespace mvam::cli

@@ -1,0 +1,32 @@
+// memoryvam: the command-line front end. Each subcommand is registered from its own file (commands.h).
+#include <cstdio>
+#include <cstring>
+
+#include <c10/util/Exception.h>
+
+#include "commands.h"
+#include "memoryvam/core/error.h"
+#include "memoryvam/core/log.h"
+
+int main(int argc, char** argv) {
+  mvam::core::init_logging();
+  CLI::App app{"memoryvam: episodic memory for video-world-model robot policies"};
+  app.require_subcommand(1);
+  mvam::cli::add_doctor_command(app);
+  mvam::cli::add_info_command(app);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  } catch (const mvam::Error& e) {
+    std::fprintf(stderr, "memoryvam: error: %s\n", e.what());
+    return 1;
+  } catch (const c10::Error& e) {
+    std::fprintf(stderr, "memoryvam: error: %s\n", e.what_without_backtrace());
+    return 1;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "memoryvam: error: %s\n", e.what());
+    return 1;
+  }
+  return 0;
+}
