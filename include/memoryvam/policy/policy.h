@@ -1,0 +1,112 @@
+#pragma once
+// The closed-loop memory policy runtime (openpi's contract: reset() + infer(observation) → actions).
+//
+//   auto policy = mvam::policy::Policy::load("runs/stage2/checkpoints/step_00002000.safetensors");
+//   policy.reset();                                       // new episode (B = 1)
+//   auto out = policy.infer(obs, "pick up the bowl and place it back on the plate");
+//   out.actions;      // [H_a, 7] robot units
+//   out.completion;   // Cue Gate q ∈ [0, 1]
+//   out.timing;       // milliseconds per stage
+//
+// One infer() call: preprocess (validate, normalise) → frame encoder → append x_t to the streaming memory and
+// read G → backbone features at a fixed noise level (Pathway 1 gets G) → action decoder (Pathway 2 gets G) →
+// Cue Gate. observe() does only the first three (used between replans so the memory sees every frame).
+// B environments run in lockstep with reset(B) / infer_batch(); each row keeps its own memory.
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <ATen/core/Tensor.h>
+
+#include "memoryvam/core/config.h"
+#include "memoryvam/policy/policy_model.h"
+#include "memoryvam/policy/processor.h"
+
+namespace mvam::policy {
+
+/// Milliseconds spent in each stage of one call (wall clock, whole batch).
+struct StageTiming {
+  double preprocess_ms = 0, frame_encoder_ms = 0, memory_ms = 0, backbone_ms = 0, action_ms = 0, gate_ms = 0,
+         postprocess_ms = 0, total_ms = 0;
+  StageTiming& operator+=(const StageTiming& o);
+};
+
+/// One environment's result.
+struct PolicyOutput {
+  /// actions [H_a, 7] float, un-normalised (robot units).
+  at::Tensor actions;
+  /// Cue Gate probability q (0 when the variant has no memory and therefore no gate).
+  double completion = 0.0;
+  StageTiming timing;
+};
+
+/// B environments' results.
+struct BatchPolicyOutput {
+  /// actions [B, H_a, 7] float, un-normalised.
+  at::Tensor actions;
+  /// completion [B] float (q per environment).
+  at::Tensor completion;
+  StageTiming timing;
+};
+
+/// [policy] section plus the gate threshold: how the runtime drives the model.
+struct PolicyConfig {
+  /// Replan every n executed actions (1 ≤ n ≤ H_a).
+  int64_t replan_every = 4;
+  /// Episode step limit t_max (the evaluator may pass the task's own horizon instead).
+  int64_t max_steps = 400;
+  /// Stop threshold τ on q (cue_gate.tau).
+  double tau = 0.5;
+  /// Base seed of the action sampler's noise (each call derives its own from it and the call count).
+  uint64_t seed = 0;
+  /// Reads policy.replan_every, policy.max_steps, cue_gate.tau, run.seed; validates against horizon.
+  static PolicyConfig from(const core::Config& cfg, int64_t horizon);
+};
+
+class Policy {
+ public:
+  Policy(PolicyConfig config, PolicyModel model, PolicyProcessor processor);
+
+  /// Builds a freshly initialised policy from a preset (tests, benchmarks); the processor gets identity
+  /// statistics and the given vocabulary.
+  static Policy from_config(const core::Config& cfg, std::vector<std::string> instructions);
+  /// Loads a Stage 2 checkpoint: config, weights, processor statistics and vocabulary.
+  static Policy load(const std::string& checkpoint_path);
+  /// Writes model weights + processor state + config as a checkpoint that load() reads.
+  void save(const std::string& path) const;
+
+  /// Starts new episodes for `batch` environments: clears the streaming memory and the call counter.
+  void reset(int64_t batch = 1);
+  /// One environment (requires reset(1)).
+  PolicyOutput infer(const PolicyObservation& observation, const std::string& instruction);
+  /// B environments in lockstep (requires reset(B)); observations[b] and instructions[b] belong to env b.
+  BatchPolicyOutput infer_batch(const std::vector<PolicyObservation>& observations,
+                                const std::vector<std::string>& instructions);
+  /// Appends the current frames to the memory without planning (steps between replans).
+  StageTiming observe_batch(const std::vector<PolicyObservation>& observations,
+                            const std::vector<std::string>& instructions);
+
+  int64_t batch_size() const { return batch_; }
+  int64_t horizon() const;
+  /// Control steps observed since reset().
+  int64_t steps_seen() const;
+  const PolicyConfig& config() const { return config_; }
+  PolicyModel& model() { return model_; }
+  const PolicyProcessor& processor() const { return processor_; }
+
+ private:
+  struct Prepared;
+  Prepared prepare(const std::vector<PolicyObservation>& observations, const std::vector<std::string>& instructions,
+                   StageTiming& timing);
+
+  PolicyConfig config_;
+  PolicyModel model_;
+  PolicyProcessor processor_;
+  std::unique_ptr<PolicyEpisodeState> state_;
+  int64_t batch_ = 0;
+  int64_t calls_ = 0;
+  std::string config_toml_;
+};
+
+}  // namespace mvam::policy
