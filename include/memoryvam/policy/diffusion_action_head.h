@@ -12,7 +12,10 @@
 // N_obs = K + N_den; off: G is never read). Decoder: H_a noisy action tokens with adaLN-Zero conditioning on the
 // noise level, self-attention, cross-attention to the encoded context, FFN. EDM preconditioning with σ_data:
 //   D(x; σ) = c_skip(σ)·x + c_out(σ)·F(c_in(σ)·x, c_noise(σ)).
+// The EDM coefficients, the log-logistic σ density, the exponential schedule and the DDIM update are the
+// diffusion area's (memoryvam/diffusion/{edm,sampling}.h).
 #include <cstdint>
+#include <vector>
 
 #include <ATen/core/Generator.h>
 #include <torch/nn/cloneable.h>
@@ -46,6 +49,8 @@ struct ActionCondition {
 struct EncodedContext {
   at::Tensor tokens;  ///< [B, N_ctx, D]
   at::Tensor mask;    ///< [B, N_ctx] bool, true = valid
+  /// Cross-attention keys/values of `tokens` for each decoder layer (projected once per chunk).
+  std::vector<nn::KeyValue> kv;
 };
 
 /// Loss terms of one training step.
@@ -87,6 +92,8 @@ struct DiffusionActionHeadOptions {
   TORCH_ARG(double, sigma_scale) = 0.5;
   /// N_DDIM sampling steps on the exponential schedule.
   TORCH_ARG(int64_t, num_steps) = 10;
+
+ public:
   /// Reads action_head.{action_dim,horizon,dim,num_enc_layers,num_dec_layers,num_heads,head_dim,ffn_mult,
   /// sigma_data,sigma_min,sigma_max,sigma_scale,num_steps,max_obs_tokens,max_mem_tokens}.
   static DiffusionActionHeadOptions from(const core::Config& cfg);

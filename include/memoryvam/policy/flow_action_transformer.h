@@ -13,6 +13,7 @@
 // mapped into that layer's token width by a layer-specific projection ρ_n (Pathway 2 off: C_vis^(n) only).
 // With L_b backbone layers and L decoder layers, decoder layer n reads backbone layer ⌊n·L_b / L⌋.
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include <ATen/core/Generator.h>
@@ -58,7 +59,12 @@ struct FlowActionTransformerOptions {
   TORCH_ARG(int64_t, ffn_mult) = 4;
   /// Euler steps of the flow ODE at inference.
   TORCH_ARG(int64_t, num_steps) = 10;
-  /// Reads action_transformer.{action_dim,horizon,dim,num_layers,num_heads,head_dim,ffn_mult,num_steps}.
+  /// Training times: "uniform" or "logit_normal" (diffusion::sample_flow_time).
+  TORCH_ARG(std::string, time_sampling) = "uniform";
+
+ public:
+  /// Reads action_transformer.{action_dim,horizon,dim,num_layers,num_heads,head_dim,ffn_mult,num_steps,
+  /// time_sampling}.
   static FlowActionTransformerOptions from(const core::Config& cfg);
   void validate() const;
 };
@@ -77,10 +83,11 @@ class FlowActionTransformerImpl : public torch::nn::Cloneable<FlowActionTransfor
   LayerContexts prepare(const FlowCondition& cond);
   /// Velocity v(x_t, t): x_t [B, H_a, d_a], t [B] in [0, 1] → [B, H_a, d_a].
   at::Tensor velocity(const at::Tensor& x_t, const at::Tensor& t, const LayerContexts& ctx);
-  /// Flow-matching loss on clean (normalised) actions [B, H_a, d_a], t ~ U(0, 1): ‖v − (ε − a)‖².
+  /// Flow-matching loss on clean (normalised) actions [B, H_a, d_a] (diffusion/rectified_flow.h convention:
+  /// x_t = (1 − t)·a + t·ε, target ε − a), t drawn as time_sampling says.
   ActionLoss loss(const at::Tensor& actions, const FlowCondition& cond,
                   c10::optional<at::Generator> generator = c10::nullopt);
-  /// Euler integration from ε (drawn from `seed`) at t = 1 to t = 0 in num_steps uniform steps.
+  /// Euler integration (diffusion::sample_flow_euler) from ε (drawn from `seed`) at t = 1 to t = 0.
   at::Tensor sample(const FlowCondition& cond, uint64_t seed);
   at::Tensor sample_from(const FlowCondition& cond, const at::Tensor& noise);
 

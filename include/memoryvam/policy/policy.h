@@ -13,6 +13,7 @@
 // Cue Gate. observe() does only the first three (used between replans so the memory sees every frame).
 // B environments run in lockstep with reset(B) / infer_batch(); each row keeps its own memory.
 #include <cstdint>
+#include <map>
 #include <memory>
 #include <string>
 #include <vector>
@@ -58,11 +59,19 @@ struct PolicyConfig {
   int64_t max_steps = 400;
   /// Stop threshold τ on q (cue_gate.tau).
   double tau = 0.5;
-  /// Base seed of the action sampler's noise (each call derives its own from it and the call count).
+  /// The backbone's context holds every frame_stride-th observed frame (the newest always included).
+  int64_t frame_stride = 1;
+  /// Base seed of the action sampler's and feature extractor's noise (each call derives its own from it and
+  /// the call count, so an episode replays exactly after reset()).
   uint64_t seed = 0;
-  /// Reads policy.replan_every, policy.max_steps, cue_gate.tau, run.seed; validates against horizon.
+  /// Reads policy.replan_every, policy.max_steps, policy.frame_stride, cue_gate.tau, run.seed; validates
+  /// against the action horizon H_a.
   static PolicyConfig from(const core::Config& cfg, int64_t horizon);
 };
+
+/// Records the trained instruction vocabulary in a config (policy.instructions), so that checkpoints written
+/// with this config make Policy::load reject any other instruction. Stage 2 calls it before training.
+void set_instructions(core::Config& cfg, const std::vector<std::string>& instructions);
 
 class Policy {
  public:
@@ -71,7 +80,8 @@ class Policy {
   /// Builds a freshly initialised policy from a preset (tests, benchmarks); the processor gets identity
   /// statistics and the given vocabulary.
   static Policy from_config(const core::Config& cfg, std::vector<std::string> instructions);
-  /// Loads a Stage 2 checkpoint: config, weights, processor statistics and vocabulary.
+  /// Loads a Stage 2 checkpoint (core::save_checkpoint of a PolicyModel): config, weights, the normalizer's
+  /// statistics and the vocabulary policy.instructions (empty vocabulary: any instruction is accepted).
   static Policy load(const std::string& checkpoint_path);
   /// Writes model weights + processor state + config as a checkpoint that load() reads.
   void save(const std::string& path) const;
@@ -97,6 +107,7 @@ class Policy {
 
  private:
   struct Prepared;
+  backbone::TextEncoding encode_text(const std::vector<std::string>& instructions);
   Prepared prepare(const std::vector<PolicyObservation>& observations, const std::vector<std::string>& instructions,
                    StageTiming& timing);
 
@@ -104,6 +115,7 @@ class Policy {
   PolicyModel model_;
   PolicyProcessor processor_;
   std::unique_ptr<PolicyEpisodeState> state_;
+  std::map<std::string, backbone::TextEncoding> text_cache_;
   int64_t batch_ = 0;
   int64_t calls_ = 0;
   std::string config_toml_;

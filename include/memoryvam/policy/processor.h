@@ -56,7 +56,7 @@ struct ProcessorOptions {
 
 /// A batch ready for the model.
 struct ProcessedBatch {
-  /// images [B, 3, H, W] float in [0, 1].
+  /// images [B, 3, H, W] float in [−1, 1] (backbone::frames_to_model convention).
   at::Tensor images;
   /// proprio [B, P] float, normalised (undefined when proprio_dim = 0).
   at::Tensor proprio;

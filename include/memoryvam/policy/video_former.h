@@ -36,6 +36,8 @@ struct VideoFormerOptions {
   TORCH_ARG(int64_t, num_heads) = 8;
   TORCH_ARG(int64_t, head_dim) = 48;
   TORCH_ARG(int64_t, ffn_mult) = 4;
+
+ public:
   /// Reads video_former.{dim,num_latents,max_frames,num_layers,num_heads,head_dim,ffn_mult}; in_dim stays 0
   /// until the caller sets it.
   static VideoFormerOptions from(const core::Config& cfg);

@@ -1,0 +1,42 @@
+#pragma once
+// Latency of the closed-loop policy (`memoryvam bench policy`): one infer() call split by stage, and the cost per
+// executed action once action chunking replans only every n steps (frames in between are still encoded and
+// appended to the memory). Built from a preset with fresh weights (latency does not depend on training) and the
+// Cue Gate held shut, on synthetic plain-tensor observations.
+#include <cstdint>
+#include <string>
+
+#include "memoryvam/core/config.h"
+#include "memoryvam/policy/policy.h"
+
+namespace mvam::policy {
+
+struct PolicyBenchOptions {
+  /// Untimed infer() calls before measuring.
+  int64_t warmup = 3;
+  /// Timed infer() calls (medians reported).
+  int64_t calls = 20;
+  /// Control steps of the chunked episode.
+  int64_t episode_steps = 64;
+  /// Environments in lockstep (one batched call).
+  int64_t num_envs = 1;
+  /// Intra-op threads for libtorch (0 = leave libtorch's default).
+  int64_t threads = 0;
+};
+
+struct PolicyBenchResult {
+  std::string backbone, variant;
+  int64_t num_envs = 1, horizon = 0, replan_every = 0, parameters = 0, threads = 0;
+  /// Median per stage over the timed calls (each stage's own median; total_ms is the median total).
+  StageTiming median_call;
+  double p90_call_ms = 0;
+  /// Median of observe-only steps (frame encoder + memory append).
+  double median_observe_ms = 0;
+  /// Wall time of the chunked episode divided by its executed actions (per environment step).
+  double ms_per_action = 0;
+  int64_t episode_steps = 0, episode_replans = 0;
+};
+
+PolicyBenchResult bench_policy(const core::Config& cfg, const PolicyBenchOptions& options = {});
+
+}  // namespace mvam::policy

@@ -1,0 +1,149 @@
+#include "memoryvam/policy/flow_action_transformer.h"
+
+#include <ATen/CPUGeneratorImpl.h>
+#include <torch/torch.h>
+
+#include "memoryvam/core/error.h"
+#include "memoryvam/core/shape.h"
+#include "memoryvam/diffusion/rectified_flow.h"
+
+namespace mvam::policy {
+
+namespace {
+// Flow time t ∈ [0, 1] is embedded like DiT's diffusion steps 0..1000.
+constexpr double kTimeEmbeddingScale = 1000.0;
+}  // namespace
+
+FlowActionTransformerOptions FlowActionTransformerOptions::from(const core::Config& cfg) {
+  FlowActionTransformerOptions o;
+  auto i = [&](const char* k, int64_t d) { return cfg.get_or<int64_t>(std::string("action_transformer.") + k, d); };
+  o.action_dim(i("action_dim", o.action_dim()))
+      .horizon(i("horizon", o.horizon()))
+      .dim(i("dim", o.dim()))
+      .num_layers(i("num_layers", o.num_layers()))
+      .num_heads(i("num_heads", o.num_heads()))
+      .head_dim(i("head_dim", o.head_dim()))
+      .ffn_mult(i("ffn_mult", o.ffn_mult()))
+      .num_steps(i("num_steps", o.num_steps()))
+      .time_sampling(cfg.get_or<std::string>("action_transformer.time_sampling", o.time_sampling()));
+  return o;
+}
+
+void FlowActionTransformerOptions::validate() const {
+  if (vis_dim() <= 0 || mem_dim() <= 0 || lang_dim() <= 0 || proprio_dim() < 0)
+    throw Error("action_transformer: vis_dim, mem_dim, lang_dim must be positive and proprio_dim >= 0");
+  if (action_dim() <= 0 || horizon() <= 0 || dim() <= 0 || num_layers() <= 0 || num_heads() <= 0 ||
+      head_dim() <= 0 || ffn_mult() <= 0 || num_steps() <= 0)
+    throw Error("action_transformer: sizes (action_dim, horizon, dim, num_layers, heads, head_dim, ffn_mult, "
+                "num_steps) must be positive");
+  if (dim() % 2) throw Error("action_transformer.dim must be even (sinusoidal time embedding)");
+  if (time_sampling() != "uniform" && time_sampling() != "logit_normal")
+    throw Error("action_transformer.time_sampling must be \"uniform\" or \"logit_normal\", got \"" +
+                time_sampling() + "\"");
+}
+
+FlowActionTransformerImpl::FlowActionTransformerImpl(const FlowActionTransformerOptions& options_)
+    : options(options_) {
+  reset();
+}
+
+void FlowActionTransformerImpl::reset() {
+  options.validate();
+  const int64_t d = options.dim();
+  lang_proj = register_module("lang_proj", torch::nn::Linear(options.lang_dim(), d));
+  if (options.proprio_dim() > 0)
+    proprio_proj = register_module("proprio_proj", torch::nn::Linear(options.proprio_dim(), d));
+  action_in = register_module("action_in", torch::nn::Linear(options.action_dim(), d));
+  action_pos = register_parameter("action_pos", torch::randn({options.horizon(), d}) * 0.02);
+  time_embedding = register_module("time_embedding", nn::TimestepEmbedding(nn::TimestepEmbeddingOptions(d, d)));
+  layers = register_module("layers", torch::nn::ModuleList());
+  // ρ_n maps G into layer n's visual token width (Pathway 2 only; without it G has no path into the decoder).
+  if (options.use_memory()) memory_proj = register_module("memory_proj", torch::nn::ModuleList());
+  for (int64_t n = 0; n < options.num_layers(); ++n) {
+    layers->push_back(AdaLNDecoderLayer(d, options.vis_dim(), options.num_heads(), options.head_dim(),
+                                        options.ffn_mult()));
+    if (options.use_memory()) memory_proj->push_back(torch::nn::Linear(options.mem_dim(), options.vis_dim()));
+  }
+  out_norm = register_module("out_norm", torch::nn::LayerNorm(torch::nn::LayerNormOptions({d})));
+  action_out = register_module("action_out", torch::nn::Linear(d, options.action_dim()));
+}
+
+FlowActionTransformerImpl::LayerContexts FlowActionTransformerImpl::prepare(const FlowCondition& cond) {
+  check_shape(cond.language, {-1, options.lang_dim()}, "flow action transformer language [B, d_lang]");
+  const int64_t B = cond.language.size(0);
+  const int64_t Lb = static_cast<int64_t>(cond.layer_tokens.size());
+  if (Lb == 0) throw Error("flow action transformer: no backbone layer tokens given (FlowCondition::layer_tokens)");
+  if (!cond.layer_masks.empty() && static_cast<int64_t>(cond.layer_masks.size()) != Lb)
+    throw Error("flow action transformer: layer_masks must be empty or one per layer token tensor");
+  const auto bool_opts = torch::TensorOptions().dtype(torch::kBool).device(cond.language.device());
+  at::Tensor mem_mask;
+  if (options.use_memory()) {
+    check_shape(cond.memory, {B, -1, options.mem_dim()}, "flow action transformer memory G [B, K, d]");
+    mem_mask = cond.memory_mask.defined() ? cond.memory_mask.to(torch::kBool)
+                                          : torch::ones({B, cond.memory.size(1)}, bool_opts);
+    check_shape(mem_mask, {B, cond.memory.size(1)}, "flow action transformer memory mask [B, K]");
+  }
+  LayerContexts ctx;
+  for (int64_t n = 0; n < options.num_layers(); ++n) {
+    // Decoder layer n reads backbone layer ⌊n·L_b / L⌋.
+    const int64_t l = n * Lb / options.num_layers();
+    at::Tensor c = cond.layer_tokens[l];
+    check_shape(c, {B, -1, options.vis_dim()}, "flow action transformer C_vis^(" + std::to_string(l) + ") [B, N, D_vis]");
+    at::Tensor m = cond.layer_masks.empty() ? torch::ones({B, c.size(1)}, bool_opts)
+                                            : cond.layer_masks[l].to(torch::kBool);
+    // C_act^(n) = [C_vis^(n) ; ρ_n(G)].
+    if (options.use_memory()) {
+      c = torch::cat({c, memory_proj[n]->as<torch::nn::Linear>()->forward(cond.memory)}, 1);
+      m = torch::cat({m, mem_mask}, 1);
+    }
+    ctx.kv.push_back(layers[n]->as<AdaLNDecoderLayer>()->cross->project_kv(c));
+    ctx.mask.push_back(m);
+  }
+  ctx.static_cond = lang_proj(cond.language);
+  if (options.proprio_dim() > 0) {
+    check_shape(cond.proprio, {B, options.proprio_dim()}, "flow action transformer proprio [B, P]");
+    ctx.static_cond = ctx.static_cond + proprio_proj(cond.proprio);
+  }
+  return ctx;
+}
+
+at::Tensor FlowActionTransformerImpl::velocity(const at::Tensor& x_t, const at::Tensor& t, const LayerContexts& ctx) {
+  check_shape(x_t, {-1, options.horizon(), options.action_dim()}, "flow action transformer x_t [B, H_a, d_a]");
+  check_shape(t, {x_t.size(0)}, "flow action transformer t [B]");
+  at::Tensor h = action_in(x_t) + action_pos;
+  const at::Tensor cond = time_embedding(t * kTimeEmbeddingScale) + ctx.static_cond;
+  for (int64_t n = 0; n < options.num_layers(); ++n)
+    h = layers[n]->as<AdaLNDecoderLayer>()->forward(h, cond, ctx.kv[n], ctx.mask[n]);
+  return action_out(out_norm(h));
+}
+
+ActionLoss FlowActionTransformerImpl::loss(const at::Tensor& actions, const FlowCondition& cond,
+                                           c10::optional<at::Generator> generator) {
+  check_shape(actions, {-1, options.horizon(), options.action_dim()}, "flow target actions [B, H_a, d_a]");
+  const int64_t B = actions.size(0);
+  diffusion::FlowOptions fo;
+  fo.time_sampling = options.time_sampling();
+  const at::Tensor t = diffusion::sample_flow_time(B, fo, generator).to(actions.device());
+  const at::Tensor noise = at::randn(actions.sizes(), generator, torch::dtype(torch::kFloat)).to(actions.device());
+  const LayerContexts ctx = prepare(cond);
+  const at::Tensor v = velocity(diffusion::flow_interpolate(actions, noise, t), t, ctx);
+  return {torch::mse_loss(v, diffusion::flow_velocity_target(actions, noise)), t};
+}
+
+at::Tensor FlowActionTransformerImpl::sample_from(const FlowCondition& cond, const at::Tensor& noise) {
+  check_shape(noise, {cond.language.size(0), options.horizon(), options.action_dim()},
+              "flow initial noise [B, H_a, d_a]");
+  const LayerContexts ctx = prepare(cond);
+  return diffusion::sample_flow_euler(
+      [&](const at::Tensor& x, const at::Tensor& t) { return velocity(x, t, ctx); },
+      noise.to(cond.language.device()), options.num_steps());
+}
+
+at::Tensor FlowActionTransformerImpl::sample(const FlowCondition& cond, uint64_t seed) {
+  at::Generator gen = at::detail::createCPUGenerator(seed);
+  const at::Tensor noise =
+      at::randn({cond.language.size(0), options.horizon(), options.action_dim()}, gen, torch::dtype(torch::kFloat));
+  return sample_from(cond, noise);
+}
+
+}  // namespace mvam::policy

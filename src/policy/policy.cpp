@@ -1,0 +1,249 @@
+#include "memoryvam/policy/policy.h"
+
+#include <chrono>
+
+#include <torch/torch.h>
+
+#include "memoryvam/core/checkpoint.h"
+#include "memoryvam/core/error.h"
+#include "memoryvam/core/seed.h"
+#include "memoryvam/core/shape.h"
+
+namespace mvam::policy {
+
+namespace {
+using Clock = std::chrono::steady_clock;
+double ms_since(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
+std::string toml_string(const std::string& s) {
+  std::string out = "\"";
+  for (char c : s) {
+    if (c == '"' || c == '\\') out += '\\';
+    if (c == '\n') { out += "\\n"; continue; }
+    out += c;
+  }
+  return out + "\"";
+}
+}  // namespace
+
+StageTiming& StageTiming::operator+=(const StageTiming& o) {
+  preprocess_ms += o.preprocess_ms;
+  frame_encoder_ms += o.frame_encoder_ms;
+  memory_ms += o.memory_ms;
+  backbone_ms += o.backbone_ms;
+  action_ms += o.action_ms;
+  gate_ms += o.gate_ms;
+  postprocess_ms += o.postprocess_ms;
+  total_ms += o.total_ms;
+  return *this;
+}
+
+PolicyConfig PolicyConfig::from(const core::Config& cfg, int64_t horizon) {
+  PolicyConfig c;
+  c.replan_every = cfg.get_or<int64_t>("policy.replan_every", c.replan_every);
+  c.max_steps = cfg.get_or<int64_t>("policy.max_steps", c.max_steps);
+  c.frame_stride = cfg.get_or<int64_t>("policy.frame_stride", c.frame_stride);
+  c.tau = cfg.get_or<double>("cue_gate.tau", c.tau);
+  c.seed = static_cast<uint64_t>(cfg.get_or<int64_t>("run.seed", 0));
+  if (c.replan_every < 1 || c.replan_every > horizon)
+    throw Error("policy.replan_every = " + std::to_string(c.replan_every) + " must lie in [1, H_a = " +
+                std::to_string(horizon) + "]");
+  if (c.max_steps < 1) throw Error("policy.max_steps must be at least 1");
+  if (c.frame_stride < 1) throw Error("policy.frame_stride must be at least 1");
+  if (!(c.tau > 0 && c.tau <= 1)) throw Error("cue_gate.tau must lie in (0, 1]");
+  return c;
+}
+
+void set_instructions(core::Config& cfg, const std::vector<std::string>& instructions) {
+  std::string v = "[";
+  for (size_t i = 0; i < instructions.size(); ++i) v += (i ? ", " : "") + toml_string(instructions[i]);
+  cfg.set("policy.instructions=" + v + "]", /*allow_new=*/true);
+}
+
+struct Policy::Prepared {
+  ProcessedBatch processed;
+  backbone::TextEncoding text;
+};
+
+Policy::Policy(PolicyConfig config, PolicyModel model, PolicyProcessor processor)
+    : config_(config), model_(std::move(model)), processor_(std::move(processor)) {
+  model_->eval();
+  if (processor_.options().action_dim() != model_->action_dim())
+    throw Error("policy: processor action_dim differs from the model's");
+  if (processor_.options().proprio_dim() != model_->proprio_dim())
+    throw Error("policy: processor proprio_dim = " + std::to_string(processor_.options().proprio_dim()) +
+                " differs from policy.proprio_dim = " + std::to_string(model_->proprio_dim()));
+}
+
+static ProcessorOptions processor_options(const core::Config& cfg, PolicyModel& model) {
+  const int64_t side = model->autoencoder->options.image_size();
+  return ProcessorOptions().image_height(side).image_width(side).proprio_dim(model->proprio_dim())
+      .action_dim(model->action_dim());
+}
+
+Policy Policy::from_config(const core::Config& cfg, std::vector<std::string> instructions) {
+  PolicyModel model(cfg);
+  PolicyProcessor proc(processor_options(cfg, model), NormStats::identity(model->action_dim()),
+                       NormStats::identity(model->proprio_dim()), std::move(instructions));
+  Policy p(PolicyConfig::from(cfg, model->horizon()), model, proc);
+  core::Config resolved = cfg;
+  set_instructions(resolved, p.processor_.instructions());
+  p.config_toml_ = resolved.to_toml();
+  return p;
+}
+
+Policy Policy::load(const std::string& checkpoint_path) {
+  const core::CheckpointInfo info = core::read_checkpoint_info(checkpoint_path);
+  const core::Config cfg = core::Config::from_string(info.config_toml, checkpoint_path);
+  PolicyModel model(cfg);
+  core::load_checkpoint(checkpoint_path, *model, nullptr, /*restore_rng=*/false);
+  const auto& n = model->normalizer;
+  PolicyProcessor proc(processor_options(cfg, model), NormStats{n->action_mean.clone(), n->action_std.clone()},
+                       NormStats{n->proprio_mean.clone(), n->proprio_std.clone()},
+                       cfg.get_or<std::vector<std::string>>("policy.instructions", {}));
+  Policy p(PolicyConfig::from(cfg, model->horizon()), model, proc);
+  p.config_toml_ = info.config_toml;
+  return p;
+}
+
+void Policy::save(const std::string& path) const {
+  // The processor's statistics go into the normalizer buffers so that they travel with the weights.
+  {
+    torch::NoGradGuard no_grad;
+    auto& n = model_->normalizer;
+    n->action_mean.copy_(processor_.action_stats().mean);
+    n->action_std.copy_(processor_.action_stats().std);
+    if (model_->proprio_dim() > 0) {
+      n->proprio_mean.copy_(processor_.proprio_stats().mean);
+      n->proprio_std.copy_(processor_.proprio_stats().std);
+    }
+  }
+  core::CheckpointInfo info;
+  info.config_toml = config_toml_;
+  core::save_checkpoint(path, *model_, nullptr, info);
+}
+
+int64_t Policy::horizon() const { return model_->horizon(); }
+int64_t Policy::steps_seen() const { return state_ ? state_->steps : 0; }
+
+void Policy::reset(int64_t batch) {
+  if (batch < 1) throw Error("Policy::reset: batch must be at least 1");
+  state_ = std::make_unique<PolicyEpisodeState>();
+  if (model_->has_memory()) {
+    const auto& h = model_->memory_config.history;
+    state_->memory = std::make_unique<memory::StreamingRecap>(model_->recap, h.t_hist(), h.overflow());
+  }
+  batch_ = batch;
+  calls_ = 0;
+}
+
+backbone::TextEncoding Policy::encode_text(const std::vector<std::string>& instructions) {
+  std::vector<at::Tensor> tokens, masks, pooled;
+  for (const auto& s : instructions) {
+    auto it = text_cache_.find(s);
+    if (it == text_cache_.end()) it = text_cache_.emplace(s, model_->text_encoder->encode({s})).first;
+    tokens.push_back(it->second.tokens);
+    masks.push_back(it->second.mask);
+    pooled.push_back(it->second.pooled);
+  }
+  return {torch::cat(tokens), torch::cat(masks), torch::cat(pooled)};
+}
+
+Policy::Prepared Policy::prepare(const std::vector<PolicyObservation>& observations,
+                                 const std::vector<std::string>& instructions, StageTiming& timing) {
+  if (!state_) throw Error("policy: call reset() (or reset(B)) before the first observation of an episode");
+  if (static_cast<int64_t>(observations.size()) != batch_)
+    throw Error("policy: got " + std::to_string(observations.size()) + " observations but reset() was called for " +
+                std::to_string(batch_) + " environment(s)");
+  torch::NoGradGuard no_grad;
+  Prepared p;
+  // Validate and normalise.
+  auto t0 = Clock::now();
+  p.processed = processor_.preprocess(observations, instructions);
+  p.text = encode_text(instructions);
+  timing.preprocess_ms += ms_since(t0);
+  // Frozen encoders: the history entry x_t and the backbone latent of the frame.
+  t0 = Clock::now();
+  const at::Tensor x = model_->embed_frames(p.processed.images);
+  const at::Tensor z = model_->frame_latents(p.processed.images);
+  timing.frame_encoder_ms += ms_since(t0);
+  // Streaming memory sees every frame.
+  t0 = Clock::now();
+  if (state_->memory) state_->memory->append(x);
+  timing.memory_ms += ms_since(t0);
+  // Recent latents: enough to pick r frames at the configured stride.
+  state_->recent_latents.push_back(z);
+  const size_t keep = static_cast<size_t>((model_->context_frames() - 1) * config_.frame_stride + 1);
+  while (state_->recent_latents.size() > keep) state_->recent_latents.pop_front();
+  state_->steps += 1;
+  return p;
+}
+
+StageTiming Policy::observe_batch(const std::vector<PolicyObservation>& observations,
+                                  const std::vector<std::string>& instructions) {
+  const auto t0 = Clock::now();
+  StageTiming timing;
+  prepare(observations, instructions, timing);
+  timing.total_ms = ms_since(t0);
+  return timing;
+}
+
+BatchPolicyOutput Policy::infer_batch(const std::vector<PolicyObservation>& observations,
+                                      const std::vector<std::string>& instructions) {
+  const auto t_start = Clock::now();
+  BatchPolicyOutput out;
+  Prepared p = prepare(observations, instructions, out.timing);
+  torch::NoGradGuard no_grad;
+  const int64_t B = batch_;
+
+  // G of everything observed so far (all-false when memory is off).
+  auto t0 = Clock::now();
+  PolicyBatch batch;
+  batch.memory = state_->memory ? state_->memory->memory() : model_->no_memory(B);
+  out.timing.memory_ms += ms_since(t0);
+
+  // Context: r frames, every frame_stride-th back from the newest; before enough frames exist the oldest repeats.
+  const int64_t r = model_->context_frames(), n = static_cast<int64_t>(state_->recent_latents.size());
+  std::vector<at::Tensor> ctx;
+  for (int64_t i = 0; i < r; ++i) ctx.push_back(state_->recent_latents[std::max<int64_t>(0, n - 1 - (r - 1 - i) * config_.frame_stride)]);
+  batch.context = torch::stack(ctx, 1);
+  batch.text = p.text;
+  batch.proprio = p.processed.proprio;
+
+  // Backbone features at the fixed feature noise level (Pathway 1).
+  t0 = Clock::now();
+  const uint64_t call_seed = core::derive_seed(config_.seed, "policy.call." + std::to_string(calls_));
+  const backbone::BackboneFeatures features = model_->features(batch, core::derive_seed(call_seed, "features"));
+  out.timing.backbone_ms += ms_since(t0);
+
+  // Action chunk (Pathway 2).
+  t0 = Clock::now();
+  const at::Tensor normalised = model_->sample_actions(features, batch, core::derive_seed(call_seed, "actions"));
+  out.timing.action_ms += ms_since(t0);
+
+  // Cue Gate.
+  t0 = Clock::now();
+  out.completion = model_->has_memory() ? model_->gate(features, batch).prob.to(torch::kFloat)
+                                        : torch::zeros({B}, torch::kFloat);
+  out.timing.gate_ms += ms_since(t0);
+
+  t0 = Clock::now();
+  out.actions = processor_.unnormalize_actions(normalised.to(torch::kCPU, torch::kFloat));
+  check_finite(out.actions, "policy actions (model output)");
+  out.timing.postprocess_ms += ms_since(t0);
+  ++calls_;
+  out.timing.total_ms = ms_since(t_start);
+  return out;
+}
+
+PolicyOutput Policy::infer(const PolicyObservation& observation, const std::string& instruction) {
+  if (batch_ != 1)
+    throw Error("Policy::infer serves one environment; call reset(1) or use infer_batch for " +
+                std::to_string(batch_) + " environments");
+  BatchPolicyOutput b = infer_batch({observation}, {instruction});
+  return {b.actions[0], b.completion[0].item<double>(), b.timing};
+}
+
+}  // namespace mvam::policy

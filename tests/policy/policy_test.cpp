@@ -1,0 +1,183 @@
+#include <gtest/gtest.h>
+
+#include <limits>
+
+#include <torch/torch.h>
+
+#include "memoryvam/core/config.h"
+#include "memoryvam/core/error.h"
+#include "memoryvam/policy/action_chunker.h"
+#include "memoryvam/policy/policy.h"
+#include "support/fixture.h"
+
+using namespace mvam;
+using namespace mvam::policy;
+
+namespace {
+
+const std::string kBowl = "pick up the bowl and place it back on the plate";
+
+core::Config tiny(const std::string& backbone = "unet", const std::string& variant = "full") {
+  core::Config cfg = core::Config::load_preset("tiny");
+  cfg.set("run.backbone=\"" + backbone + "\"");
+  cfg.set("run.variant=\"" + variant + "\"");
+  return cfg;
+}
+
+// A plain-tensor observation stream: a bright square that moves with the step, proprio that drifts.
+PolicyObservation observation(int64_t step, int64_t env = 0) {
+  at::Tensor img = torch::full({64, 64, 3}, 40 + 20 * env, torch::kByte);
+  const int64_t x = (4 * step + 9 * env) % 48;
+  img.slice(0, 20, 36).slice(1, x, x + 16).fill_(220);
+  return {img, torch::linspace(-0.5, 0.5, 8) + 0.01 * step};
+}
+
+// Forces the Cue Gate's output: logit = fc2 bias when fc2's weight is zero.
+void force_gate(Policy& p, double logit) {
+  torch::NoGradGuard no_grad;
+  p.model()->cue_gate->fc2->weight.zero_();
+  p.model()->cue_gate->fc2->bias.fill_(logit);
+}
+
+}  // namespace
+
+TEST(Policy, InferReturnsAChunkGateAndTimings) {
+  Policy p = Policy::from_config(tiny(), {kBowl});
+  p.reset();
+  const PolicyOutput out = p.infer(observation(0), kBowl);
+  EXPECT_EQ(out.actions.sizes(), (std::vector<int64_t>{8, 7}));
+  EXPECT_TRUE(torch::isfinite(out.actions).all().item<bool>());
+  EXPECT_GE(out.completion, 0.0);
+  EXPECT_LE(out.completion, 1.0);
+  EXPECT_GT(out.timing.total_ms, 0.0);
+  EXPECT_GT(out.timing.backbone_ms, 0.0);
+  EXPECT_GE(out.timing.total_ms, out.timing.backbone_ms + out.timing.action_ms);
+  EXPECT_EQ(p.steps_seen(), 1);
+}
+
+TEST(Policy, RunsAFullEpisodeAndStopsOnTheGate) {
+  Policy p = Policy::from_config(tiny(), {kBowl});
+  // Gate forced shut (q ≈ 0): the episode runs to t_max with a replan every 4 steps.
+  force_gate(p, -50.0);
+  ActionChunker chunker(p, 1, /*max_steps=*/20, /*replan_every=*/4);
+  int replans = 0;
+  while (!chunker.all_done()) {
+    const ChunkStep s = chunker.step({observation(chunker.steps())}, {kBowl});
+    EXPECT_EQ(s.actions.sizes(), (std::vector<int64_t>{1, 7}));
+    replans += s.replanned;
+  }
+  EXPECT_EQ(chunker.steps(), 20);
+  EXPECT_EQ(replans, 5);
+  EXPECT_EQ(chunker.reason(0), StopReason::kMaxSteps);
+  EXPECT_EQ(p.steps_seen(), 20);  // every frame reached the memory
+  EXPECT_EQ(chunker.gate_trace(0).size(), 20u);
+
+  // Gate forced open (q ≈ 1): the episode stops at the first replan.
+  force_gate(p, 50.0);
+  chunker.reset();
+  const ChunkStep s = chunker.step({observation(0)}, {kBowl});
+  EXPECT_TRUE(s.replanned);
+  EXPECT_EQ(s.reason[0], StopReason::kGate);
+  EXPECT_TRUE(chunker.all_done());
+  EXPECT_THROW(chunker.step({observation(1)}, {kBowl}), Error);
+
+  // Gate opening mid-episode: it fires at the first replan after it opens (step 9 = third plan).
+  force_gate(p, -50.0);
+  chunker.reset();
+  while (!chunker.all_done()) {
+    if (chunker.steps() == 6) force_gate(p, 50.0);
+    chunker.step({observation(chunker.steps())}, {kBowl});
+  }
+  EXPECT_EQ(chunker.reason(0), StopReason::kGate);
+  EXPECT_EQ(chunker.steps(), 9);
+}
+
+TEST(Policy, ChunkerHandsOutTheChunkInOrder) {
+  Policy p = Policy::from_config(tiny(), {kBowl});
+  force_gate(p, -50.0);
+  // Reference chunk from a direct call on a fresh episode.
+  p.reset();
+  const at::Tensor chunk = p.infer(observation(0), kBowl).actions;
+  ActionChunker chunker(p, 1, 8, 4);
+  for (int64_t t = 0; t < 4; ++t) {
+    const ChunkStep s = chunker.step({observation(t)}, {kBowl});
+    EXPECT_TRUE(test::all_close(s.actions[0], chunk[t], 1e-6)) << "step " << t;
+  }
+}
+
+TEST(Policy, BatchedEnvironmentsKeepTheirMemoriesApart) {
+  Policy p = Policy::from_config(tiny(), {kBowl, "swap the 2 bowls on their plates using the empty plate"});
+  const std::vector<std::string> instr{kBowl, "swap the 2 bowls on their plates using the empty plate"};
+  // Run env 0 with the same stream twice, next to two different env-1 streams: env 0's outputs must not change.
+  auto run = [&](int64_t env1_offset) {
+    p.reset(2);
+    BatchPolicyOutput out;
+    for (int64_t t = 0; t < 5; ++t) out = p.infer_batch({observation(t, 0), observation(t + env1_offset, 1)}, instr);
+    return out;
+  };
+  const BatchPolicyOutput a = run(0), b = run(7);
+  EXPECT_EQ(a.actions.sizes(), (std::vector<int64_t>{2, 8, 7}));
+  EXPECT_TRUE(test::all_close(a.actions[0], b.actions[0], 1e-5));
+  EXPECT_NEAR(a.completion[0].item<double>(), b.completion[0].item<double>(), 1e-6);
+  EXPECT_GT(test::max_abs_diff(a.completion[1], b.completion[1]) + test::max_abs_diff(a.actions[1], b.actions[1]), 1e-6);
+  // reset() replays an episode exactly.
+  const BatchPolicyOutput c = run(0);
+  EXPECT_TRUE(torch::equal(a.actions, c.actions));
+}
+
+TEST(Policy, RejectsBadObservationsAndUnknownInstructions) {
+  Policy p = Policy::from_config(tiny(), {kBowl});
+  EXPECT_THROW(p.infer(observation(0), kBowl), Error);  // no reset()
+  p.reset();
+  PolicyObservation o = observation(0);
+  o.agentview_rgb = torch::zeros({32, 32, 3}, torch::kByte);
+  EXPECT_THROW(p.infer(o, kBowl), Error);
+  o = observation(0);
+  o.agentview_rgb = o.agentview_rgb.to(torch::kFloat);
+  EXPECT_THROW(p.infer(o, kBowl), Error);
+  o = observation(0);
+  o.proprio[3] = std::numeric_limits<float>::quiet_NaN();
+  EXPECT_THROW(p.infer(o, kBowl), Error);
+  try {
+    p.infer(observation(0), "stack the red block on the blue block");
+    ADD_FAILURE() << "unknown instruction accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("unknown instruction"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(p.infer_batch({observation(0), observation(0)}, {kBowl, kBowl}), Error);  // reset(1) but 2 envs
+}
+
+TEST(Policy, SaveLoadRoundTripsWeightsStatisticsAndVocabulary) {
+  test::TempDir dir;
+  Policy p = Policy::from_config(tiny(), {kBowl});
+  p.save(dir.file("policy.safetensors"));
+  Policy q = Policy::load(dir.file("policy.safetensors"));
+  EXPECT_EQ(q.processor().instructions(), std::vector<std::string>{kBowl});
+  p.reset();
+  q.reset();
+  const PolicyOutput a = p.infer(observation(0), kBowl), b = q.infer(observation(0), kBowl);
+  EXPECT_TRUE(test::all_close(a.actions, b.actions, 1e-6));
+  EXPECT_NEAR(a.completion, b.completion, 1e-7);
+  q.reset();
+  EXPECT_THROW(q.infer(observation(0), "open the drawer"), Error);
+}
+
+TEST(Policy, EveryVariantAndBackboneRunsAnEpisodeStep) {
+  for (const std::string backbone : {"unet", "dit"}) {
+    for (const std::string variant : {"none", "pathway1", "pathway2", "full"}) {
+      SCOPED_TRACE(backbone + "/" + variant);
+      Policy p = Policy::from_config(tiny(backbone, variant), {kBowl});
+      EXPECT_EQ(p.model()->has_memory(), variant != "none");
+      EXPECT_EQ(static_cast<bool>(p.model()->action_head), backbone == "unet");
+      EXPECT_EQ(static_cast<bool>(p.model()->action_transformer), backbone == "dit");
+      const bool pathway2 = variant == "pathway2" || variant == "full";
+      if (backbone == "unet") EXPECT_EQ(p.model()->action_head->options.use_memory(), pathway2);
+      else EXPECT_EQ(p.model()->action_transformer->options.use_memory(), pathway2);
+      ActionChunker chunker(p, 2, 3, 2);
+      while (!chunker.all_done())
+        chunker.step({observation(chunker.steps(), 0), observation(chunker.steps(), 1)}, {kBowl, kBowl});
+      EXPECT_EQ(chunker.steps(), 3);
+      if (variant == "none") EXPECT_EQ(chunker.gate_trace(0)[0], 0.0);  // no gate without memory
+    }
+  }
+}

@@ -1,0 +1,64 @@
+// memoryvam bench policy: per-call latency of the closed-loop policy by stage, and per executed action with
+// action chunking (library: policy/policy_bench.h).
+#include <cstdio>
+
+#include <nlohmann/json.hpp>
+
+#include "commands.h"
+#include "memoryvam/policy/policy_bench.h"
+
+namespace mvam::cli {
+
+void add_bench_policy_command(CLI::App& app) {
+  // `bench` groups the benchmark subcommands; whichever area registers first creates it.
+  CLI::App* bench = nullptr;
+  for (auto* s : app.get_subcommands([](CLI::App* a) { return a->get_name() == "bench"; })) bench = s;
+  if (bench == nullptr) {
+    bench = app.add_subcommand("bench", "benchmarks");
+    bench->require_subcommand(1);
+  }
+  auto* cmd = bench->add_subcommand("policy", "policy latency per control step by stage, and per action with chunking");
+  auto opts = std::make_shared<PresetOptions>();
+  auto bo = std::make_shared<policy::PolicyBenchOptions>();
+  auto json = std::make_shared<bool>(false);
+  opts->add_to(cmd, "small");
+  cmd->add_option("--calls", bo->calls, "timed infer() calls (medians reported)")->capture_default_str();
+  cmd->add_option("--warmup", bo->warmup, "untimed calls first")->capture_default_str();
+  cmd->add_option("--steps", bo->episode_steps, "control steps of the chunked episode")->capture_default_str();
+  cmd->add_option("--envs", bo->num_envs, "environments in lockstep (one batched call)")->capture_default_str();
+  cmd->add_option("--threads", bo->threads, "libtorch intra-op threads (0: default)")->capture_default_str();
+  cmd->add_flag("--json", *json, "print JSON instead of a table");
+  cmd->callback([opts, bo, json] {
+    const auto r = policy::bench_policy(opts->resolve(), *bo);
+    const auto& m = r.median_call;
+    if (*json) {
+      nlohmann::json out{{"preset", opts->preset},       {"backbone", r.backbone},
+                         {"variant", r.variant},         {"num_envs", r.num_envs},
+                         {"threads", r.threads},         {"parameters", r.parameters},
+                         {"horizon", r.horizon},         {"replan_every", r.replan_every},
+                         {"median_ms", {{"preprocess", m.preprocess_ms}, {"frame_encoder", m.frame_encoder_ms},
+                                        {"memory", m.memory_ms}, {"backbone", m.backbone_ms},
+                                        {"action", m.action_ms}, {"gate", m.gate_ms},
+                                        {"postprocess", m.postprocess_ms}, {"total", m.total_ms}}},
+                         {"p90_call_ms", r.p90_call_ms}, {"median_observe_ms", r.median_observe_ms},
+                         {"ms_per_action", r.ms_per_action}, {"episode_steps", r.episode_steps},
+                         {"episode_replans", r.episode_replans}};
+      std::printf("%s\n", out.dump(2).c_str());
+      return;
+    }
+    std::printf("policy latency: preset %s, backbone %s, variant %s, %lld env(s), %lld threads, %.2fM parameters\n",
+                opts->preset.c_str(), r.backbone.c_str(), r.variant.c_str(), static_cast<long long>(r.num_envs),
+                static_cast<long long>(r.threads), r.parameters / 1e6);
+    std::printf("infer() per call, median ms: preprocess %.2f | frame encoder %.2f | memory %.2f | backbone %.2f | "
+                "action %.2f | gate %.2f | postprocess %.2f | total %.2f (p90 %.2f)\n",
+                m.preprocess_ms, m.frame_encoder_ms, m.memory_ms, m.backbone_ms, m.action_ms, m.gate_ms,
+                m.postprocess_ms, m.total_ms, r.p90_call_ms);
+    std::printf("chunked episode: %lld steps, %lld replans (H_a = %lld, replan every %lld), observe-only step %.2f ms, "
+                "%.2f ms per executed action\n",
+                static_cast<long long>(r.episode_steps), static_cast<long long>(r.episode_replans),
+                static_cast<long long>(r.horizon), static_cast<long long>(r.replan_every), r.median_observe_ms,
+                r.ms_per_action);
+  });
+}
+
+}  // namespace mvam::cli
