@@ -1,0 +1,229 @@
+#include "memoryvam/train/trainer.h"
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
+#include <torch/torch.h>
+
+#include "memoryvam/core/atomic_file.h"
+#include "memoryvam/core/checkpoint.h"
+#include "memoryvam/core/error.h"
+#include "memoryvam/core/metrics.h"
+#include "memoryvam/core/module_io.h"
+#include "memoryvam/core/progress.h"
+#include "memoryvam/core/safetensors.h"
+
+namespace mvam::train {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+constexpr const char* kCheckpointDir = "checkpoints";
+constexpr const char* kPrefix = "step_";
+constexpr const char* kSuffix = ".safetensors";
+
+/// Steps of the checkpoint files in a folder, ascending.
+std::vector<std::pair<int64_t, std::string>> list_checkpoints(const std::string& run_dir) {
+  std::vector<std::pair<int64_t, std::string>> out;
+  fs::path dir = fs::path(run_dir) / kCheckpointDir;
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec)) return out;
+  for (const auto& e : fs::directory_iterator(dir)) {
+    const std::string name = e.path().filename().string();
+    const std::string pre = kPrefix, suf = kSuffix;
+    if (name.size() <= pre.size() + suf.size() || name.compare(0, pre.size(), pre) != 0 ||
+        name.compare(name.size() - suf.size(), suf.size(), suf) != 0)
+      continue;
+    const std::string digits = name.substr(pre.size(), name.size() - pre.size() - suf.size());
+    if (digits.empty() || digits.find_first_not_of("0123456789") != std::string::npos) continue;
+    out.emplace_back(std::stoll(digits), e.path().string());
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+/// Drops metrics lines whose step is past `step` (they belong to work a killed run did after its checkpoint).
+void truncate_metrics(const std::string& path, int64_t step) {
+  std::ifstream in(path);
+  if (!in) return;
+  std::ostringstream kept;
+  std::string line;
+  bool dropped = false;
+  while (std::getline(in, line)) {
+    if (line.empty()) continue;
+    try {
+      auto j = nlohmann::json::parse(line);
+      if (j.contains("step") && j["step"].get<int64_t>() > step) {
+        dropped = true;
+        continue;
+      }
+    } catch (const std::exception&) {
+      dropped = true;  // a torn last line of a killed run
+      continue;
+    }
+    kept << line << '\n';
+  }
+  in.close();
+  if (dropped) core::write_file_atomic(path, kept.str());
+}
+
+/// Writes the checkpoint for `step` and deletes all but the newest `keep`.
+std::string save_step(TrainTask& task, const GroupedOptimizer& opt, const TrainerOptions& o, const core::Config& cfg,
+                      int64_t step) {
+  const std::string dir = (fs::path(o.run_dir) / kCheckpointDir).string();
+  core::make_dirs(dir);
+  const std::string path = (fs::path(dir) / checkpoint_name(step)).string();
+  core::CheckpointInfo info;
+  info.step = step;
+  info.config_toml = cfg.to_toml();
+  nlohmann::json extra;
+  extra["task"] = nlohmann::json::parse(task.state_json());
+  extra["label"] = o.label;
+  info.extra_json = extra.dump();
+  core::save_checkpoint(path, task.module(), &opt.adamw(), info);
+  auto all = list_checkpoints(o.run_dir);
+  const int64_t keep = std::max<int64_t>(1, o.keep_checkpoints);
+  for (int64_t i = 0; i + keep < static_cast<int64_t>(all.size()); ++i) {
+    std::error_code ec;
+    fs::remove(all[static_cast<size_t>(i)].second, ec);
+  }
+  return path;
+}
+
+}  // namespace
+
+std::string checkpoint_name(int64_t step) {
+  char buf[64];
+  std::snprintf(buf, sizeof(buf), "%s%08lld%s", kPrefix, static_cast<long long>(step), kSuffix);
+  return buf;
+}
+
+std::optional<std::string> latest_checkpoint(const std::string& run_dir) {
+  auto all = list_checkpoints(run_dir);
+  if (all.empty()) return std::nullopt;
+  return all.back().second;
+}
+
+TrainSummary run_training(TrainTask& task, const TrainerOptions& o, const core::Config& cfg) {
+  if (o.run_dir.empty()) throw Error("run_training: run_dir is empty; pass --out DIR");
+  if (o.max_steps < 0) throw Error("run_training: max_steps must be >= 0");
+  core::make_dirs(o.run_dir);
+  cfg.write((fs::path(o.run_dir) / "config.toml").string());
+  const std::string metrics_path = (fs::path(o.run_dir) / "metrics.jsonl").string();
+
+  // Resume: weights, optimizer moments, RNG and the task's sampler position from the newest checkpoint.
+  TrainSummary summary;
+  std::optional<std::string> resume_from = o.resume ? latest_checkpoint(o.run_dir) : std::nullopt;
+  core::CheckpointInfo resumed;
+  if (resume_from) {
+    resumed = core::load_checkpoint(*resume_from, task.module(), nullptr, /*restore_rng=*/false);
+  } else if (!o.resume) {
+    std::error_code ec;
+    fs::remove_all(fs::path(o.run_dir) / kCheckpointDir, ec);
+    fs::remove(metrics_path, ec);
+  }
+  GroupedOptimizer opt(task.param_groups(), o.optimizer);
+  if (resume_from) {
+    // Second pass restores optimizer state and RNG now that the optimizer exists (weights are reloaded too).
+    resumed = core::load_checkpoint(*resume_from, task.module(), &opt.adamw(), /*restore_rng=*/true);
+    auto extra = nlohmann::json::parse(resumed.extra_json, nullptr, /*allow_exceptions=*/false);
+    if (extra.is_object() && extra.contains("task")) task.load_state_json(extra["task"].dump());
+    truncate_metrics(metrics_path, resumed.step);
+    summary.start_step = resumed.step;
+    summary.last_checkpoint = *resume_from;
+    spdlog::info("{}: resumed from {} at step {}", o.label, *resume_from, resumed.step);
+  }
+  core::MetricsWriter metrics(metrics_path);
+  spdlog::info("{}: {} trainable parameters in {} group(s), {} -> {} steps", o.label, opt.num_trainable(),
+               opt.groups().size(), summary.start_step, o.max_steps);
+
+  // The loop: one batch, one backward, one AdamW step; checkpoints on schedule and when the budget ends.
+  int64_t step = summary.start_step;
+  const auto t0 = std::chrono::steady_clock::now();
+  auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
+  int64_t samples = 0;
+  core::Progress bar(o.label, std::max<int64_t>(0, o.max_steps - step), "step");
+  task.module().train(true);
+  while (step < o.max_steps) {
+    if (o.minutes > 0.0 && elapsed() >= o.minutes * 60.0) {
+      spdlog::info("{}: time budget of {} min spent at step {}", o.label, o.minutes, step);
+      break;
+    }
+    opt.zero_grad();
+    StepOutput out = task.compute_loss(step);
+    if (!out.loss.defined() || out.loss.numel() != 1)
+      throw Error(o.label + ": compute_loss must return a scalar loss (step " + std::to_string(step) + ")");
+    const double loss = out.loss.item<double>();
+    if (!std::isfinite(loss))
+      throw Error(o.label + ": loss is not finite at step " + std::to_string(step) + "; lower the lr or check the data");
+    out.loss.backward();
+    const double grad_norm = opt.step(step);
+    task.after_step(step);
+    ++step;
+    samples += out.samples;
+    summary.losses.push_back(loss);
+    summary.last_loss = loss;
+
+    // Log: the loss terms plus lr, gradient norm and throughput.
+    if (o.log_every > 0 && (step % o.log_every == 0 || step == o.max_steps)) {
+      auto values = out.metrics;
+      values["loss"] = loss;
+      values["lr"] = opt.base_lr(step - 1);
+      values["grad_norm"] = grad_norm;
+      values["samples_per_s"] = samples / std::max(1e-9, elapsed());
+      metrics.log(step, values);
+    }
+    char post[96];
+    std::snprintf(post, sizeof(post), "loss %.4f", loss);
+    bar.update(1, post);
+    if (o.on_step) o.on_step(step);
+    if (o.checkpoint_every > 0 && step % o.checkpoint_every == 0 && step < o.max_steps)
+      summary.last_checkpoint = save_step(task, opt, o, cfg, step);
+  }
+  bar.finish();
+  summary.seconds = elapsed();
+  summary.end_step = step;
+  summary.samples_per_second = samples / std::max(1e-9, summary.seconds);
+  summary.reached_max_steps = step >= o.max_steps;
+  // Final checkpoint unless this exact step is already saved.
+  if (step != resumed.step || !resume_from) summary.last_checkpoint = save_step(task, opt, o, cfg, step);
+  spdlog::info("{}: stopped at step {} (loss {:.4f}, {:.2f} samples/s), checkpoint {}", o.label, step,
+               summary.last_loss, summary.samples_per_second, summary.last_checkpoint);
+  return summary;
+}
+
+WarmStartReport warm_start(torch::nn::Module& module, const std::string& checkpoint_path) {
+  core::TensorFile f = core::read_safetensors(checkpoint_path);
+  std::map<std::string, at::Tensor> saved;
+  const std::string prefix = "model/";
+  for (const auto& [k, v] : f.tensors)
+    if (k.compare(0, prefix.size(), prefix) == 0) saved[k.substr(prefix.size())] = v;
+  if (saved.empty()) throw Error(checkpoint_path + ": no model weights in this file; is it a memoryvam checkpoint?");
+  WarmStartReport report;
+  auto state = core::module_state(module);
+  torch::NoGradGuard no_grad;
+  for (auto& [name, t] : state) {
+    auto it = saved.find(name);
+    if (it == saved.end()) {
+      report.initialised.push_back(name);
+      continue;
+    }
+    if (it->second.sizes() != t.sizes())
+      throw Error(checkpoint_path + ": '" + name + "' has shape " + c10::str(it->second.sizes()) + " but the model has " +
+                  c10::str(t.sizes()) + "; warm start needs the same widths (check the preset)");
+    t.copy_(it->second.to(t.dtype()));
+    report.loaded.push_back(name);
+  }
+  for (const auto& [name, t] : saved)
+    if (!state.count(name)) report.ignored.push_back(name);
+  return report;
+}
+
+}  // namespace mvam::train
