@@ -1,5 +1,6 @@
 #include <gtest/gtest.h>
 
+#include <ATen/CPUGeneratorImpl.h>
 #include <torch/torch.h>
 
 #include "memoryvam/core/error.h"
