@@ -1,0 +1,54 @@
+#pragma once
+// Closed-loop evaluation: many membench environments in lockstep, one batched policy call per control step.
+//
+//   auto policy = mvam::policy::Policy::load("runs/small/stage2_full/checkpoints/step_00001000.safetensors");
+//   mvam::eval::RolloutOptions opts;
+//   opts.episodes = 20; opts.variant = "full"; opts.backbone = "unet"; opts.video_dir = "runs/small/eval/videos";
+//   std::vector<mvam::eval::EpisodeResult> r = mvam::eval::run_rollouts(policy, "bowl_x3", opts);
+//
+// Episode i starts from seed eval_seed(i), which never collides with the training seeds collect uses
+// (0 .. 999999). An episode ends when the Cue Gate fires (q ≥ τ), at the task horizon t_max, or when the
+// environment fails it (overshoot, wrong choice); its success is the environment's verdict at that moment.
+// Each environment's memory is kept apart by the policy (Policy::reset(B)).
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "memoryvam/eval/rollout_result.h"
+#include "memoryvam/policy/policy.h"
+
+namespace mvam::sim {
+struct Observation;
+}
+
+namespace mvam::eval {
+
+/// First evaluation seed; training data uses seeds below it.
+inline constexpr int64_t kEvalSeedBase = 1000000;
+
+/// Seed of evaluation episode i.
+inline int64_t eval_seed(int64_t i) { return kEvalSeedBase + i; }
+
+struct RolloutOptions {
+  int64_t episodes = 20;
+  /// Environments stepped in lockstep per batch (0 = all episodes at once).
+  int64_t num_envs = 0;
+  /// Render size of the environments; must match the policy's image size.
+  int resolution = 64;
+  /// Step limit; 0 = the task's horizon.
+  int64_t max_steps = 0;
+  /// Labels written into every EpisodeResult.
+  std::string variant = "full", backbone = "unet";
+  /// Write the agent-view video (MP4) of the first `videos` episodes here ("" = none).
+  std::string video_dir;
+  int64_t videos = 2;
+};
+
+/// The policy's view of a simulator observation: agentview [H, W, 3] uint8 and proprio
+/// [ee_pos(3), ee_ori(3), gripper_states(2)] float.
+policy::PolicyObservation to_policy_observation(const sim::Observation& obs);
+
+/// Runs `options.episodes` closed-loop episodes of `task` and returns one result per episode, in seed order.
+std::vector<EpisodeResult> run_rollouts(policy::Policy& policy, const std::string& task, const RolloutOptions& options);
+
+}  // namespace mvam::eval

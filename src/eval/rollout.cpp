@@ -1,0 +1,128 @@
+#include "memoryvam/eval/rollout.h"
+
+#include <algorithm>
+#include <cstring>
+#include <memory>
+
+#include <fmt/format.h>
+#include <torch/torch.h>
+
+#include "memoryvam/core/atomic_file.h"
+#include "memoryvam/core/error.h"
+#include "memoryvam/core/progress.h"
+#include "memoryvam/policy/action_chunker.h"
+#include "memoryvam/sim/env.h"
+#include "memoryvam/sim/video_writer.h"
+
+namespace mvam::eval {
+
+policy::PolicyObservation to_policy_observation(const sim::Observation& obs) {
+  policy::PolicyObservation p;
+  p.agentview_rgb = torch::from_blob(const_cast<uint8_t*>(obs.agentview_rgb.data()), {obs.height, obs.width, 3},
+                                     torch::kUInt8)
+                        .clone();
+  std::vector<float> proprio;
+  for (double v : obs.ee_pos) proprio.push_back(static_cast<float>(v));
+  for (double v : obs.ee_ori) proprio.push_back(static_cast<float>(v));
+  for (double v : obs.gripper_states) proprio.push_back(static_cast<float>(v));
+  p.proprio = torch::tensor(proprio);
+  return p;
+}
+
+namespace {
+
+EndReason env_end_reason(const std::string& reason) {
+  if (reason == "overshoot") return EndReason::kOvershoot;
+  if (reason == "t_max") return EndReason::kTMax;
+  return EndReason::kEnvDone;
+}
+
+// One batch of lockstep episodes: seeds [first, first + n).
+void run_batch(policy::Policy& policy, const std::string& task, const RolloutOptions& o, int64_t first, int64_t n,
+               std::vector<EpisodeResult>& out, core::Progress& bar) {
+  sim::EnvOptions env_opts;
+  env_opts.resolution = o.resolution;
+  env_opts.render_eye_in_hand = false;
+  // The policy decides when to stop (Cue Gate); the env only ends an episode on failure or at t_max.
+  env_opts.success_hold_steps = -1;
+  env_opts.max_steps = static_cast<int>(o.max_steps);
+  std::vector<sim::Env> envs;
+  std::vector<sim::Observation> obs;
+  std::vector<EpisodeResult> res(n);
+  std::vector<bool> finished(n, false);
+  std::vector<std::unique_ptr<sim::VideoWriter>> videos(n);
+  for (int64_t b = 0; b < n; ++b) {
+    envs.emplace_back(task, env_opts);
+    obs.push_back(envs[b].reset(eval_seed(first + b)));
+    auto& r = res[b];
+    r.task = task;
+    r.seed = eval_seed(first + b);
+    r.variant = o.variant;
+    r.backbone = o.backbone;
+    r.subgoals_total = envs[b].task().goal_length;
+    if (!o.video_dir.empty() && first + b < o.videos) {
+      core::make_dirs(o.video_dir);
+      videos[b] = std::make_unique<sim::VideoWriter>(
+          fmt::format("{}/{}_{}_{}_seed{}.mp4", o.video_dir, task, o.backbone, o.variant, r.seed), obs[b].width,
+          obs[b].height, sim::VideoWriterOptions{static_cast<int>(sim::kControlHz)});
+      videos[b]->add_frame(obs[b].agentview_rgb.data());
+    }
+  }
+  const int64_t horizon = envs[0].max_steps();
+  const std::vector<std::string> instructions(n, envs[0].task().instruction);
+  policy::ActionChunker chunker(policy, n, horizon);
+  chunker.reset();
+
+  // Lockstep: every environment gets an observation each step; finished ones keep their last frame.
+  std::vector<policy::PolicyObservation> pobs(n);
+  while (std::find(finished.begin(), finished.end(), false) != finished.end()) {
+    for (int64_t b = 0; b < n; ++b) pobs[b] = to_policy_observation(obs[b]);
+    const policy::ChunkStep step = chunker.step(pobs, instructions);
+    for (int64_t b = 0; b < n; ++b) {
+      if (finished[b]) continue;
+      auto& r = res[b];
+      // The gate (or the policy's step limit) stops the episode before this step's action.
+      if (step.reason[b] != policy::StopReason::kRunning) {
+        r.end_reason = step.reason[b] == policy::StopReason::kGate ? EndReason::kGate : EndReason::kTMax;
+        finished[b] = true;
+        continue;
+      }
+      sim::Action a{};
+      const at::Tensor row = step.actions[b].to(torch::kFloat).contiguous();
+      std::memcpy(a.data(), row.data_ptr<float>(), sizeof(float) * 7);
+      const sim::StepResult s = envs[b].step(a);
+      obs[b] = s.obs;
+      r.steps = envs[b].t();
+      r.subgoals_done = s.subgoals_done;
+      r.success = s.success;
+      if (r.completion_step < 0 && s.subgoals_done == s.subgoals_total) r.completion_step = envs[b].t();
+      if (videos[b]) videos[b]->add_frame(s.obs.agentview_rgb.data());
+      if (s.done) {
+        r.end_reason = env_end_reason(s.end_reason);
+        finished[b] = true;
+      }
+    }
+    bar.update(0, fmt::format("{} step {}/{}", task, chunker.steps(), horizon));
+  }
+  for (int64_t b = 0; b < n; ++b) {
+    res[b].gate_trace = chunker.gate_trace(b);
+    if (videos[b]) videos[b]->close();
+    out.push_back(std::move(res[b]));
+  }
+  bar.update(n);
+}
+
+}  // namespace
+
+std::vector<EpisodeResult> run_rollouts(policy::Policy& policy, const std::string& task, const RolloutOptions& o) {
+  if (o.episodes <= 0) throw Error("run_rollouts: episodes must be positive, got " + std::to_string(o.episodes));
+  const int64_t per_batch = o.num_envs > 0 ? std::min(o.num_envs, o.episodes) : o.episodes;
+  std::vector<EpisodeResult> out;
+  core::Progress bar(fmt::format("eval {} {}/{}", task, o.backbone, o.variant), o.episodes, "ep");
+  for (int64_t first = 0; first < o.episodes; first += per_batch)
+    run_batch(policy, task, o, first, std::min(per_batch, o.episodes - first), out, bar);
+  bar.finish();
+  return out;
+}
+
+}  // namespace mvam::eval
