@@ -74,7 +74,7 @@ class HistoryCache {
   const std::vector<at::Tensor>& frames() const { return frames_; }
   const std::vector<int64_t>& frame_indices() const { return frame_indices_; }
 
-  /// This episode as a batch of one, exactly size() long: embeddings [1, size(), P, D_clip].
+  /// This episode as a batch of one, size() long (one padded slot when empty): embeddings [1, size(), P, D_clip].
   HistoryBatch batch() const;
   /// Several episodes, padded to the longest (or to `length` when > 0).
   static HistoryBatch padded_batch(const std::vector<const HistoryCache*>& caches, int64_t length = 0);

@@ -52,6 +52,8 @@ struct HistoryOptions {
   /// Visual tokens per frame P (1: one global embedding per frame).
   TORCH_ARG(int64_t, tokens_per_frame) = 1;
   TORCH_ARG(OverflowPolicy, overflow) = OverflowPolicy::kKeepFirstRecent;
+
+ public:  // TORCH_ARG leaves the access private
   /// Throws mvam::Error unless every size is positive, t_hist ≥ 2, t_max ≥ 2 and sigma_clip ≥ 0.
   void validate() const;
 };
@@ -79,6 +81,8 @@ struct RecapOptions {
   /// Shuffled-memory control: permute the valid history (embeddings move, slots keep their frame index)
   /// before compression.
   TORCH_ARG(bool, shuffle_history) = false;
+
+ public:
   void validate() const;
 };
 
@@ -92,6 +96,8 @@ struct ReconOptions {
   TORCH_ARG(int64_t, ffn_mult) = 4;
   /// λ_recon, the loss weight in Stage 1.
   TORCH_ARG(double, lambda) = 1.0;
+
+ public:
   void validate() const;
 };
 
@@ -110,6 +116,8 @@ struct CueGateOptions {
   TORCH_ARG(double, tau) = 0.5;
   /// λ_eos, the loss weight in Stage 1.
   TORCH_ARG(double, lambda) = 0.1;
+
+ public:
   void validate() const;
 };
 

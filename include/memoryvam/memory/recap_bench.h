@@ -1,0 +1,38 @@
+#pragma once
+// Per-step cost of the Recap Compressor at inference: streaming (StreamingRecap: project the new frame, attend
+// over cached keys/values) against full recomputation (RecapCompressor::forward over the whole history).
+// Used by `memoryvam bench memory`.
+#include <cstdint>
+#include <vector>
+
+#include "memoryvam/memory/memory_config.h"
+
+namespace mvam::memory {
+
+/// Floating-point operations (a multiply-add counts 2) of one control step at `history_frames` held frames,
+/// batch 1: matmuls only (LayerNorms, softmax and additions are ignored).
+/// Full: every frame's input projection and per-layer keys/values, plus the latent path.
+/// Streaming: the new frame's projection and keys/values, plus the latent path.
+int64_t recap_step_flops(const RecapOptions& options, int64_t history_frames, bool streaming);
+
+struct RecapBenchOptions {
+  std::vector<int64_t> history_lengths{1, 50, 200, 600};
+  /// Timed steps per length and mode (after one warm-up step).
+  int64_t repeats = 10;
+  uint64_t seed = 0;
+};
+
+struct RecapBenchRow {
+  int64_t history = 0;
+  /// Median wall time of one step, milliseconds.
+  double full_ms = 0, stream_ms = 0;
+  int64_t full_flops = 0, stream_flops = 0;
+  double full_gflops = 0, stream_gflops = 0;
+  /// full_ms / stream_ms
+  double speedup = 0;
+};
+
+/// Runs the benchmark on CPU with randomly initialised weights, batch 1, inference mode.
+std::vector<RecapBenchRow> bench_recap(const MemoryConfig& config, const RecapBenchOptions& options = {});
+
+}  // namespace mvam::memory

@@ -1,0 +1,95 @@
+#include "memoryvam/memory/recap_bench.h"
+
+#include <algorithm>
+#include <chrono>
+
+#include <torch/torch.h>
+
+#include "memoryvam/core/error.h"
+#include "memoryvam/memory/recap_compressor.h"
+
+namespace mvam::memory {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double median_ms(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v[v.size() / 2];
+}
+
+}  // namespace
+
+int64_t recap_step_flops(const RecapOptions& o, int64_t history_frames, bool streaming) {
+  const int64_t P = o.tokens_per_frame(), D = o.d_clip(), d = o.dim(), K = o.num_queries(), L = o.num_layers();
+  const int64_t inner = o.num_heads() * o.head_dim(), f = o.ffn_mult() * d;
+  const int64_t N = history_frames * P + K;  // keys per cross-attention
+  // Per media token: input projection + keys and values in every layer.
+  const int64_t per_token = 2 * D * d + L * 2 * d * 2 * inner;
+  // Latent path per layer: q, own k/v, scores, weighted sum, out, FFN.
+  const int64_t latent = L * (2 * K * d * inner + 2 * K * d * 2 * inner + 2 * 2 * K * N * inner + 2 * K * inner * d +
+                              2 * 2 * K * d * f);
+  const int64_t tokens = streaming ? P : history_frames * P;
+  return tokens * per_token + latent;
+}
+
+std::vector<RecapBenchRow> bench_recap(const MemoryConfig& config, const RecapBenchOptions& options) {
+  config.validate();
+  if (options.repeats < 1) throw Error("bench_recap: repeats must be >= 1");
+  torch::manual_seed(options.seed);
+  torch::NoGradGuard no_grad;
+  RecapCompressor recap(config.recap);
+  recap->eval();
+  const auto& o = config.recap;
+  const int64_t P = o.tokens_per_frame(), D = o.d_clip();
+  std::vector<RecapBenchRow> rows;
+  for (int64_t T : options.history_lengths) {
+    if (T < 1) throw Error("bench_recap: history lengths must be >= 1");
+    RecapBenchRow row;
+    row.history = T;
+    const at::Tensor frames = torch::randn({1, T, P, D});
+
+    // Full recomputation: the whole history through the compressor each step.
+    HistoryBatch h{frames, torch::ones({1, T}, torch::kBool), torch::arange(T, torch::kLong).unsqueeze(0)};
+    std::vector<double> full;
+    for (int64_t r = 0; r <= options.repeats; ++r) {
+      const auto t0 = Clock::now();
+      const auto g = recap(h).tokens;
+      const double ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+      if (r > 0) full.push_back(ms);  // the first run is the warm-up
+      (void)g;
+    }
+
+    // Streaming: hold exactly T frames (cap T, so every further step overwrites one slot) and time
+    // append + memory. T = 1 restarts the episode each step.
+    std::vector<double> stream;
+    StreamingRecap s(recap, std::max<int64_t>(T, 2));
+    if (T >= 2)
+      for (int64_t t = 0; t < T; ++t) s.append(frames.select(1, t));
+    const at::Tensor x = torch::randn({1, P, D});
+    for (int64_t r = 0; r <= options.repeats; ++r) {
+      const auto t0 = Clock::now();
+      if (T == 1) s.reset();
+      s.append(x);
+      const auto g = s.memory().tokens;
+      const double ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+      if (r > 0) stream.push_back(ms);
+      (void)g;
+    }
+    if (s.size() != T) throw Error("bench_recap: streaming held " + std::to_string(s.size()) + " frames, expected " +
+                                   std::to_string(T));
+
+    row.full_ms = median_ms(full);
+    row.stream_ms = median_ms(stream);
+    row.full_flops = recap_step_flops(o, T, false);
+    row.stream_flops = recap_step_flops(o, T, true);
+    row.full_gflops = row.full_flops / (row.full_ms * 1e6);
+    row.stream_gflops = row.stream_flops / (row.stream_ms * 1e6);
+    row.speedup = row.full_ms / row.stream_ms;
+    rows.push_back(row);
+  }
+  return rows;
+}
+
+}  // namespace mvam::memory

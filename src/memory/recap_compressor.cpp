@@ -1,0 +1,220 @@
+#include "memoryvam/memory/recap_compressor.h"
+
+#include <algorithm>
+#include <numeric>
+
+#include <torch/torch.h>
+
+#include "memoryvam/core/error.h"
+#include "memoryvam/core/shape.h"
+#include "memoryvam/nn/embedding.h"
+
+namespace mvam::memory {
+
+RecapOutput RecapOutput::none(int64_t batch, int64_t num_queries, int64_t dim, const at::TensorOptions& options) {
+  return {torch::zeros({batch, num_queries, dim}, options.dtype(torch::kFloat)),
+          torch::zeros({batch, num_queries}, options.dtype(torch::kBool))};
+}
+
+// ---- PerceiverBlock ----
+
+PerceiverBlockImpl::PerceiverBlockImpl(const RecapOptions& options_) : options(options_) { reset(); }
+
+void PerceiverBlockImpl::reset() {
+  const int64_t d = options.dim();
+  norm_media = register_module("norm_media", torch::nn::LayerNorm(torch::nn::LayerNormOptions({d})));
+  norm_latents = register_module("norm_latents", torch::nn::LayerNorm(torch::nn::LayerNormOptions({d})));
+  // Flamingo: bias-free q, kv and out projections.
+  attn = register_module("attn", nn::Attention(nn::AttentionOptions(d, options.num_heads(), options.head_dim())
+                                                   .context_dim(d).bias(false).out_bias(false)));
+  ff = register_module("ff", nn::FeedForward(nn::FeedForwardOptions(d, options.ffn_mult()).pre_norm(true)));
+}
+
+nn::KeyValue PerceiverBlockImpl::media_kv(const at::Tensor& media) {
+  check_shape(media, {-1, -1, options.dim()}, "recap media tokens");
+  return attn->project_kv(norm_media(media));
+}
+
+at::Tensor PerceiverBlockImpl::forward(const at::Tensor& latents, const nn::KeyValue& media,
+                                       const at::Tensor& media_mask) {
+  const int64_t B = latents.size(0), K = latents.size(1);
+  check_shape(latents, {B, -1, options.dim()}, "recap latents");
+  // Keys/values: normalised media tokens followed by the normalised latents themselves.
+  const at::Tensor ln = norm_latents(latents);
+  const nn::KeyValue own = attn->project_kv(ln);
+  const nn::KeyValue kv{torch::cat({media.k, own.k}, 2), torch::cat({media.v, own.v}, 2)};
+  at::Tensor mask;
+  if (media_mask.defined()) {
+    check_shape(media_mask, {B, media.k.size(2)}, "recap media mask");
+    mask = torch::cat({media_mask.to(torch::kBool), torch::ones({B, K}, media_mask.options().dtype(torch::kBool))}, 1);
+  }
+  // Residual attention, then residual pre-norm FFN.
+  at::Tensor x = latents + attn->attend(ln, kv, mask);
+  return x + ff(x);
+}
+
+// ---- RecapCompressor ----
+
+RecapCompressorImpl::RecapCompressorImpl(const RecapOptions& options_) : options(options_) { reset(); }
+
+void RecapCompressorImpl::reset() {
+  options.validate();
+  const int64_t d = options.dim();
+  input_proj = register_module("input_proj", torch::nn::Linear(options.d_clip(), d));
+  // Learned queries and the visual-token encoding start small, as in Flamingo's randn latents.
+  latents = register_parameter("latents", torch::randn({options.num_queries(), d}) * 0.02);
+  token_pe = register_parameter("token_pe", torch::randn({options.tokens_per_frame(), d}) * 0.02);
+  if (options.temporal_pe() == "learned")
+    temporal_pe = register_parameter("temporal_pe", torch::randn({options.t_hist(), d}) * 0.02);
+  layers = register_module("layers", torch::nn::ModuleList());
+  for (int64_t l = 0; l < options.num_layers(); ++l) layers->push_back(PerceiverBlock(options));
+  norm = register_module("norm", torch::nn::LayerNorm(torch::nn::LayerNormOptions({d})));
+}
+
+at::Tensor RecapCompressorImpl::temporal_encoding(const at::Tensor& frame_index) {
+  check_dim(frame_index, 1, "recap frame_index");
+  if (options.temporal_pe() == "sinusoidal") return nn::sinusoidal_embedding(frame_index, options.dim());
+  if (frame_index.numel() > 0 && frame_index.max().item<int64_t>() >= options.t_hist())
+    throw Error("recap: frame index " + std::to_string(frame_index.max().item<int64_t>()) +
+                " exceeds the learned temporal encoding (t_hist = " + std::to_string(options.t_hist()) +
+                "); use recap.temporal_pe=\"sinusoidal\" for longer episodes");
+  return temporal_pe.index_select(0, frame_index.to(torch::kLong));
+}
+
+at::Tensor RecapCompressorImpl::embed_media(const at::Tensor& embeddings, const at::Tensor& frame_index) {
+  const int64_t B = embeddings.size(0), T = embeddings.size(1), P = options.tokens_per_frame(), d = options.dim();
+  check_shape(embeddings, {B, T, P, options.d_clip()}, "recap history embeddings");
+  check_shape(frame_index, {B, T}, "recap history frame_index");
+  // Project, then add the temporal (per frame) and visual-token (per token slot) encodings.
+  at::Tensor h = input_proj(embeddings);
+  h = h + temporal_encoding(frame_index.reshape({-1})).to(h.dtype()).view({B, T, 1, d});
+  h = h + token_pe.view({1, 1, P, d});
+  return h.reshape({B, T * P, d});
+}
+
+at::Tensor RecapCompressorImpl::resample(const std::vector<nn::KeyValue>& media_kv, const at::Tensor& media_mask,
+                                         int64_t batch) {
+  if (static_cast<int64_t>(media_kv.size()) != options.num_layers())
+    throw Error("recap: expected media keys/values for " + std::to_string(options.num_layers()) + " layers");
+  at::Tensor x = latents.unsqueeze(0).expand({batch, options.num_queries(), options.dim()});
+  for (int64_t l = 0; l < options.num_layers(); ++l)
+    x = layers->at<PerceiverBlockImpl>(l).forward(x, media_kv[l], media_mask);
+  return norm(x);
+}
+
+RecapOutput RecapCompressorImpl::forward(const HistoryBatch& history_in) {
+  HistoryBatch history = history_in;
+  if (!history.embeddings.defined()) throw Error("recap: history.embeddings is undefined");
+  if (history.embeddings.dim() == 3) history.embeddings = history.embeddings.unsqueeze(2);
+  const int64_t B = history.embeddings.size(0), T = history.embeddings.size(1), P = options.tokens_per_frame();
+  check_shape(history.embeddings, {B, T, P, options.d_clip()}, "recap history embeddings");
+  check_shape(history.mask, {B, T}, "recap history mask");
+  check_shape(history.frame_index, {B, T}, "recap history frame_index");
+  if (options.shuffle_history()) history = shuffle_history(history);
+
+  // Media tokens; padded ones are zeroed (so even non-finite padding cannot leak) and masked out of the keys.
+  const at::Tensor valid = history.mask.to(torch::kBool);
+  const at::Tensor token_mask = valid.unsqueeze(2).expand({B, T, P}).reshape({B, T * P});
+  at::Tensor media = embed_media(history.embeddings.masked_fill(valid.logical_not().view({B, T, 1, 1}), 0.0),
+                                 history.frame_index);
+  media = media.masked_fill(token_mask.logical_not().unsqueeze(2), 0.0);
+
+  std::vector<nn::KeyValue> kv;
+  for (int64_t l = 0; l < options.num_layers(); ++l) kv.push_back(layers->at<PerceiverBlockImpl>(l).media_kv(media));
+  RecapOutput out;
+  out.tokens = resample(kv, token_mask, B);
+  out.mask = valid.any(1, /*keepdim=*/true).expand({B, options.num_queries()}).contiguous();
+  return out;
+}
+
+// ---- StreamingRecap ----
+
+StreamingRecap::StreamingRecap(RecapCompressor recap, int64_t t_hist, OverflowPolicy overflow)
+    : recap_(std::move(recap)), t_hist_(t_hist), overflow_(overflow) {
+  if (t_hist_ < 2) throw Error("StreamingRecap: t_hist must be at least 2");
+}
+
+void StreamingRecap::reset() {
+  kv_.clear();
+  raw_ = at::Tensor();
+  slot_frame_.clear();
+  batch_ = tokens_ = filled_ = frames_seen_ = 0;
+  next_slot_ = 1;
+}
+
+void StreamingRecap::append(const at::Tensor& x_in) {
+  torch::NoGradGuard no_grad;
+  const auto& o = recap_->options;
+  const at::Tensor x = x_in.dim() == 2 ? x_in.unsqueeze(1) : x_in;  // [B, P, D]
+  check_shape(x, {-1, o.tokens_per_frame(), o.d_clip()}, "streaming recap x_t");
+  const int64_t B = x.size(0), P = o.tokens_per_frame();
+  // First frame of the episode: allocate t_hist slots per layer.
+  if (frames_seen_ == 0) {
+    batch_ = B;
+    tokens_ = P;
+    const auto opts = x.options();
+    kv_.clear();
+    for (int64_t l = 0; l < o.num_layers(); ++l)
+      kv_.push_back({torch::zeros({B, o.num_heads(), t_hist_ * P, o.head_dim()}, opts),
+                     torch::zeros({B, o.num_heads(), t_hist_ * P, o.head_dim()}, opts)});
+    raw_ = torch::zeros({B, t_hist_, P, o.d_clip()}, opts);
+    slot_frame_.assign(t_hist_, -1);
+  } else if (B != batch_) {
+    throw Error("streaming recap: x_t has batch " + std::to_string(B) + " but the episode started with " +
+                std::to_string(batch_) + "; call reset() first");
+  }
+  // Choose the slot: fill in order, then (keep first + recent) overwrite the oldest frame after the first.
+  int64_t slot;
+  if (filled_ < t_hist_) {
+    slot = filled_++;
+  } else {
+    if (overflow_ != OverflowPolicy::kKeepFirstRecent)
+      throw Error("streaming recap: history.overflow = \"uniform\" cannot be streamed past t_hist; use "
+                  "\"keep_first_recent\" or recompute with RecapCompressor::forward");
+    slot = next_slot_;
+    next_slot_ = next_slot_ + 1 == t_hist_ ? 1 : next_slot_ + 1;
+  }
+  const int64_t t = frames_seen_++;
+  // Project only the new frame, once per layer.
+  const at::Tensor index = torch::full({B, 1}, t, x.options().dtype(torch::kLong));
+  const at::Tensor media = recap_->embed_media(x.unsqueeze(1), index);  // [B, P, d]
+  for (int64_t l = 0; l < o.num_layers(); ++l) {
+    const nn::KeyValue kv = recap_->layers->at<PerceiverBlockImpl>(l).media_kv(media);
+    kv_[l].k.narrow(2, slot * P, P).copy_(kv.k);
+    kv_[l].v.narrow(2, slot * P, P).copy_(kv.v);
+  }
+  raw_.select(1, slot).copy_(x);
+  slot_frame_[slot] = t;
+}
+
+HistoryBatch StreamingRecap::history() const {
+  if (filled_ == 0) throw Error("streaming recap: history() before any append()");
+  std::vector<int64_t> order(filled_);
+  std::iota(order.begin(), order.end(), 0);
+  std::sort(order.begin(), order.end(), [&](int64_t a, int64_t b) { return slot_frame_[a] < slot_frame_[b]; });
+  std::vector<int64_t> frames;
+  for (int64_t s : order) frames.push_back(slot_frame_[s]);
+  const auto dev = raw_.device();
+  HistoryBatch h;
+  h.embeddings = raw_.index_select(1, torch::tensor(order, torch::kLong).to(dev));
+  h.mask = torch::ones({batch_, filled_}, torch::TensorOptions().dtype(torch::kBool).device(dev));
+  h.frame_index = torch::tensor(frames, torch::kLong).to(dev).unsqueeze(0).expand({batch_, filled_}).contiguous();
+  return h;
+}
+
+RecapOutput StreamingRecap::memory() {
+  torch::NoGradGuard no_grad;
+  const auto& o = recap_->options;
+  if (filled_ == 0) return RecapOutput::none(std::max<int64_t>(batch_, 1), o.num_queries(), o.dim());
+  // The shuffled control re-assigns every frame's slot, so it recomputes from the stored embeddings.
+  if (o.shuffle_history()) return recap_->forward(history());
+  // Every held slot is valid, so no mask is needed: attend over the filled prefix of the buffers.
+  std::vector<nn::KeyValue> views;
+  for (const auto& kv : kv_) views.push_back({kv.k.narrow(2, 0, filled_ * tokens_), kv.v.narrow(2, 0, filled_ * tokens_)});
+  RecapOutput out;
+  out.tokens = recap_->resample(views, at::Tensor(), batch_);
+  out.mask = torch::ones({batch_, o.num_queries()}, out.tokens.options().dtype(torch::kBool));
+  return out;
+}
+
+}  // namespace mvam::memory
