@@ -6,7 +6,7 @@ set(MVAM_PCH_HEADERS <torch/torch.h> <string> <vector> <memory> <optional> <unor
 
 function(mvam_area name)
   cmake_parse_arguments(A "NO_PCH" "" "DEPS;LIBS" ${ARGN})
-  file(GLOB srcs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/${name}/*.cpp)
+  file(GLOB srcs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/${name}/*.cpp ${PROJECT_SOURCE_DIR}/src/${name}/tasks/*/*.cpp)
   if(NOT srcs)
     return()
   endif()

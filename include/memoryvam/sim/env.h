@@ -68,6 +68,9 @@ struct StepResult {
   std::string end_reason;  ///< "" (running), "success", "t_max", "overshoot", "wrong_choice"
 };
 
+/// MuJoCo's library version as the loaded library reports it, e.g. "2.2.2" (for `memoryvam doctor`).
+std::string mujoco_version();
+
 struct TaskInstance;  // per-task scene and rules (src/sim)
 
 class Env {
