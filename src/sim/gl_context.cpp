@@ -51,13 +51,15 @@ struct GlContext::Impl {
       display = EGL_NO_DISPLAY;
       return false;
     }
-    const EGLint config_attribs[] = {EGL_RED_SIZE,        8, EGL_GREEN_SIZE, 8, EGL_BLUE_SIZE, 8, EGL_ALPHA_SIZE, 8,
-                                     EGL_DEPTH_SIZE,      24, EGL_STENCIL_SIZE, 8,
-                                     EGL_RENDERABLE_TYPE, EGL_OPENGL_BIT, EGL_NONE};
+    // Surfaceless configs offer pbuffer surfaces only (the default EGL_WINDOW_BIT matches none).
+    const EGLint config_attribs[] = {EGL_SURFACE_TYPE, EGL_PBUFFER_BIT, EGL_RED_SIZE,     8,
+                                     EGL_GREEN_SIZE,   8,               EGL_BLUE_SIZE,    8,
+                                     EGL_DEPTH_SIZE,   24,              EGL_RENDERABLE_TYPE, EGL_OPENGL_BIT,
+                                     EGL_NONE};
     EGLConfig config;
     EGLint num_configs = 0;
     if (!eglChooseConfig(display, config_attribs, &config, 1, &num_configs) || num_configs < 1) {
-      why = "EGL: no RGBA8/depth24 OpenGL config";
+      why = "EGL: no RGB8/depth24 OpenGL pbuffer config";
       return false;
     }
     if (!eglBindAPI(EGL_OPENGL_API)) {

@@ -39,16 +39,19 @@ void open_box(std::ostringstream& x, const std::string& name, double hx, double 
               double bottom, bool inverted, const std::string& rgba, double density) {
   const double wh = w / 2;
   const double base_z = inverted ? h - bottom / 2 : bottom / 2;
+  // Walls stand on the base (or hang from it when inverted) so that only one box touches the support: fewer contacts.
+  const double wall_half = (h - bottom) / 2;
+  const double wall_z = inverted ? wall_half : bottom + wall_half;
   x << fmt::format("      <geom name=\"{}_base\" type=\"box\" size=\"{} {} {}\" pos=\"0 0 {}\" rgba=\"{}\" density=\"{}\"/>\n",
                    name, hx, hy, bottom / 2, base_z, rgba, density);
   x << fmt::format("      <geom name=\"{}_wx0\" type=\"box\" size=\"{} {} {}\" pos=\"{} 0 {}\" rgba=\"{}\" density=\"{}\"/>\n",
-                   name, wh, hy, h / 2, hx - wh, h / 2, rgba, density);
+                   name, wh, hy, wall_half, hx - wh, wall_z, rgba, density);
   x << fmt::format("      <geom name=\"{}_wx1\" type=\"box\" size=\"{} {} {}\" pos=\"{} 0 {}\" rgba=\"{}\" density=\"{}\"/>\n",
-                   name, wh, hy, h / 2, -(hx - wh), h / 2, rgba, density);
+                   name, wh, hy, wall_half, -(hx - wh), wall_z, rgba, density);
   x << fmt::format("      <geom name=\"{}_wy0\" type=\"box\" size=\"{} {} {}\" pos=\"0 {} {}\" rgba=\"{}\" density=\"{}\"/>\n",
-                   name, hx - w, wh, h / 2, hy - wh, h / 2, rgba, density);
+                   name, hx - w, wh, wall_half, hy - wh, wall_z, rgba, density);
   x << fmt::format("      <geom name=\"{}_wy1\" type=\"box\" size=\"{} {} {}\" pos=\"0 {} {}\" rgba=\"{}\" density=\"{}\"/>\n",
-                   name, hx - w, wh, h / 2, -(hy - wh), h / 2, rgba, density);
+                   name, hx - w, wh, wall_half, -(hy - wh), wall_z, rgba, density);
 }
 
 void object_body(std::ostringstream& x, const ObjectSpec& o, int index) {

@@ -92,10 +92,14 @@ TEST(SimRules, SwapInWrongOrderFails) {
   EXPECT_FALSE(r.complete());
   // The right order completes.
   SuccessRule ok(3);
-  feed(ok, {false, false, false}, 10);
-  feed(ok, {true, false, false}, 10);
-  feed(ok, {true, true, false}, 10);
-  feed(ok, {false, true, true}, 10);
+  feed(ok, {false, false, false}, 10);  // carrying A to E
+  feed(ok, {true, false, false}, 10);   // A on E
+  EXPECT_EQ(ok.satisfied(), 1);
+  feed(ok, {true, false, false}, 10);   // carrying B to PA
+  feed(ok, {true, true, false}, 10);    // B on PA
+  EXPECT_EQ(ok.satisfied(), 2);
+  feed(ok, {false, true, false}, 10);   // carrying A to PB
+  feed(ok, {false, true, true}, 10);    // A on PB
   EXPECT_EQ(ok.satisfied(), 3);
 }
 

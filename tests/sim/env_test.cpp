@@ -1,0 +1,178 @@
+// Env behaviour: headless GL, determinism, action semantics, observation layout and rule outcomes in the scene.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numeric>
+
+#include "memoryvam/sim/env.h"
+#include "memoryvam/sim/expert.h"
+#include "memoryvam/sim/gl_context.h"
+
+namespace mvam::sim {
+namespace {
+
+EnvOptions no_render() {
+  EnvOptions o;
+  o.render_agentview = o.render_eye_in_hand = false;
+  return o;
+}
+
+TEST(SimEnv, HeadlessGlProbe) {
+  const GlInfo gl = probe_gl();
+  ASSERT_TRUE(gl.ok) << gl.error;
+  EXPECT_TRUE(gl.backend == "egl" || gl.backend == "osmesa");
+  EXPECT_FALSE(gl.renderer.empty());
+  EXPECT_FALSE(mujoco_version().empty());
+}
+
+TEST(SimEnv, RegistryHasFifteenTasksWithScaledHorizons) {
+  const auto& reg = task_registry();
+  ASSERT_EQ(reg.size(), 15u);
+  int libero = 0;
+  for (const auto& t : reg) {
+    EXPECT_EQ(static_cast<int>(t.subgoals.size()), t.goal_length) << t.name;
+    EXPECT_FALSE(t.instruction.empty()) << t.name;
+    if (t.origin == "LIBERO-Mem") {
+      ++libero;
+      // LIBERO-Mem's horizons at 20 Hz halved for 10 Hz (rounded up).
+      EXPECT_EQ(t.max_steps, (t.reference_steps_20hz + 1) / 2) << t.name;
+    }
+  }
+  EXPECT_EQ(libero, 10);
+  EXPECT_EQ(find_task("bowl_x7").goal_length, 7);
+  EXPECT_EQ(find_task("rot3").goal_length, 4);
+  EXPECT_THROW(find_task("no_such_task"), std::exception);
+  EXPECT_THROW(Env("no_such_task"), std::exception);
+}
+
+TEST(SimEnv, SameSeedSameEpisodeDifferentSeedDifferentLayout) {
+  Env a("swap2", {.resolution = 48}), b("swap2", {.resolution = 48});
+  const Observation oa = a.reset(11), ob = b.reset(11);
+  EXPECT_EQ(oa.agentview_rgb, ob.agentview_rgb);
+  for (int i = 0; i < 10; ++i) {
+    const Action act{0.3f, -0.2f, -0.4f, 0, 0, 0.1f, i < 5 ? -1.0f : 1.0f};
+    const StepResult ra = a.step(act), rb = b.step(act);
+    EXPECT_EQ(ra.obs.agentview_rgb, rb.obs.agentview_rgb);
+    EXPECT_EQ(ra.obs.ee_pos, rb.obs.ee_pos);
+  }
+  Env c("swap2", no_render());
+  c.reset(11);
+  const auto p11 = c.body_pos("plate0");
+  c.reset(12);
+  EXPECT_NE(p11, c.body_pos("plate0"));
+}
+
+TEST(SimEnv, ActionsMoveTheGripperByTheDocumentedScale) {
+  Env env("toy_pickup_x1", no_render());
+  const Observation o = env.reset(3);
+  EXPECT_NEAR(o.ee_ori[0], 0.0, 1e-3);
+  EXPECT_NEAR(o.gripper_states[0], 0.06, 2e-3);
+  // Five steps of full +x: 5 * 0.05 m, less the weld's small lag.
+  StepResult r;
+  for (int i = 0; i < 5; ++i) r = env.step({1, 0, 0, 0, 0, 0, -1});
+  EXPECT_NEAR(r.obs.ee_pos[0] - o.ee_pos[0], 0.25, 0.01);
+  EXPECT_NEAR(r.obs.ee_pos[2], o.ee_pos[2], 0.01);
+  // Out-of-range actions are clipped to [-1, 1].
+  const double z0 = r.obs.ee_pos[2];
+  r = env.step({0, 0, -5, 0, 0, 0, -1});
+  for (int i = 0; i < 2; ++i) r = env.step({0, 0, 0, 0, 0, 0, -1});  // let the weld catch up with the target
+  EXPECT_NEAR(r.obs.ee_pos[2] - z0, -0.05, 0.003);
+  // A yaw command rotates the hand about z: ee_ori is a rotation vector.
+  for (int i = 0; i < 3; ++i) r = env.step({0, 0, 0, 0, 0, 1, -1});
+  EXPECT_NEAR(r.obs.ee_ori[2], 0.6, 0.03);
+  EXPECT_NEAR(r.obs.ee_ori[0], 0.0, 0.02);
+  // Closing the empty gripper brings both fingers to the centre.
+  for (int i = 0; i < 5; ++i) r = env.step({0, 0, 0, 0, 0, 0, 1});
+  EXPECT_LT(r.obs.gripper_states[0], 0.003);
+  EXPECT_LT(r.obs.gripper_states[1], 0.003);
+  EXPECT_EQ(r.obs.joint_states.size(), 7u);
+  // joint_states = the hand's free joint; its origin (the palm) sits 9 cm above the tool centre point.
+  EXPECT_NEAR(r.obs.joint_states[2] - 0.09, r.obs.ee_pos[2], 0.005);
+}
+
+TEST(SimEnv, ImagesAreUprightAndSized) {
+  Env env("bowl_plate", {.resolution = 64});
+  const Observation o = env.reset(0);
+  ASSERT_EQ(o.agentview_rgb.size(), 64u * 64u * 3u);
+  // The camera looks down at the table: the bottom row is table (brown, r > b), the top row is the dark
+  // background beyond the table's far edge.
+  auto row_mean = [&](int r, int c) {
+    double s = 0;
+    for (int x = 0; x < 64; ++x) s += o.agentview_rgb[(r * 64 + x) * 3 + c];
+    return s / 64;
+  };
+  EXPECT_GT(row_mean(63, 0), row_mean(63, 2) + 30);
+  EXPECT_GT(row_mean(63, 0), row_mean(0, 0) + 60);
+}
+
+TEST(SimRules, ObjectThatNeverLeavesDoesNotCountInTheScene) {
+  // bowl_plate: the bowl starts on the plate; an idle robot must not score.
+  Env env("bowl_plate", no_render());
+  env.reset(5);
+  StepResult r;
+  do r = env.step({0, 0, 0, 0, 0, 0, -1});
+  while (!r.done);
+  EXPECT_EQ(env.t(), find_task("bowl_plate").max_steps);
+  EXPECT_EQ(r.subgoals_done, 0);
+  EXPECT_FALSE(r.success);
+  EXPECT_EQ(r.end_reason, "t_max");
+  EXPECT_EQ(r.reward, 0.0);
+  EXPECT_THROW(env.step({0, 0, 0, 0, 0, 0, 0}), std::exception);
+}
+
+TEST(SimRules, LiftingAgainAfterTheLastPlacementIsAnOvershoot) {
+  EnvOptions o = no_render();
+  o.success_hold_steps = -1;
+  Env env("bowl_plate", o);
+  env.reset(2);
+  auto expert = make_expert("bowl_plate");
+  StepResult r;
+  do r = env.step(expert->act(env));
+  while (r.subgoals_done < 1 && !r.done);
+  ASSERT_TRUE(r.success) << r.end_reason;
+  // A second expert plans a fresh pick of the bowl: lifting it after the final subgoal fails the episode.
+  auto again = make_expert("bowl_plate");
+  for (int i = 0; i < 60 && !r.done; ++i) r = env.step(again->act(env));
+  EXPECT_TRUE(r.done);
+  EXPECT_FALSE(r.success);
+  EXPECT_EQ(r.end_reason, "overshoot");
+  EXPECT_EQ(r.subgoals_done, 1);
+}
+
+// Drives the tool centre point toward `goal` with a proportional controller for `steps` steps.
+StepResult drive(Env& env, std::array<double, 3> goal, float grip, int steps) {
+  StepResult r;
+  for (int i = 0; i < steps && !env.done(); ++i) {
+    const auto p = env.observe().ee_pos;
+    Action a{0, 0, 0, 0, 0, 0, grip};
+    for (int k = 0; k < 3; ++k) a[k] = static_cast<float>(std::clamp((goal[k] - p[k]) / kMaxStepPos, -1.0, 1.0));
+    r = env.step(a);
+  }
+  return r;
+}
+
+TEST(SimRules, ShellGameLiftingTheWrongCupFails) {
+  Env env("shell_game", no_render());
+  env.reset(4);
+  while (env.scripted_phase()) env.step({0, 0, 0, 0, 0, 0, -1});
+  // The wrong cup: the one farthest from the toy.
+  const auto toy = env.body_pos("toy");
+  int wrong = 0;
+  double best = -1;
+  for (int i = 0; i < 3; ++i) {
+    const auto c = env.body_pos("cup" + std::to_string(i));
+    const double d = std::hypot(c[0] - toy[0], c[1] - toy[1]);
+    if (d > best) best = d, wrong = i;
+  }
+  const auto c = env.body_pos("cup" + std::to_string(wrong));
+  drive(env, {c[0], c[1], 0.15}, -1, 12);
+  drive(env, {c[0], c[1], 0.055}, -1, 10);
+  drive(env, {c[0], c[1], 0.055}, 1, 5);
+  const StepResult r = drive(env, {c[0], c[1], 0.15}, 1, 10);
+  EXPECT_TRUE(r.done);
+  EXPECT_FALSE(r.success);
+  EXPECT_EQ(r.end_reason, "wrong_choice");
+}
+
+}  // namespace
+}  // namespace mvam::sim
