@@ -6,6 +6,8 @@
 #include "commands.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/system_info.h"
+#include "memoryvam/sim/env.h"
+#include "memoryvam/sim/gl_context.h"
 
 namespace mvam::cli {
 
@@ -21,6 +23,14 @@ void add_doctor_command(CLI::App& app) {
     if (s.blas.threads) row("BLAS threads", std::to_string(s.blas.threads));
     row("torch threads", fmt::format("intra-op {}, inter-op {}", s.intra_op_threads, s.inter_op_threads));
     row("CUDA", s.cuda_available ? fmt::format("available, {} device(s)", s.cuda_devices) : "not available (CPU only)");
+    // Simulation: MuJoCo's library version and whether a headless GL context can be made.
+    row("MuJoCo", sim::mujoco_version());
+    const auto gl = sim::probe_gl();
+    row("headless GL", gl.ok ? fmt::format("{}: {} ({})", gl.backend, gl.renderer, gl.version) : "unavailable");
+    if (!gl.ok) {
+      ++problems;
+      fmt::print(stderr, "problem: {}\n", gl.error);
+    }
     if (s.blas.is_reference()) {
       ++problems;
       fmt::print(stderr, "problem: libtorch is using the reference BLAS (~20x slower); fix: apt-get install "

@@ -19,6 +19,7 @@ struct PresetOptions {
 
 void add_doctor_command(CLI::App& app);
 void add_info_command(CLI::App& app);
+void add_tasks_command(CLI::App& app);
 /// `bench policy` (creates the `bench` group when it does not exist yet).
 void add_bench_policy_command(CLI::App& app);
 
