@@ -9,6 +9,7 @@
 #include "memoryvam/core/config.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/seed.h"
+#include "memoryvam/train/flop_count.h"
 #include "memoryvam/train/optimizer.h"
 #include "memoryvam/train/trainer.h"
 #include "support/fixture.h"
@@ -255,6 +256,16 @@ TEST(TrainTrainer, TimeBudgetStopsAndCheckpoints) {
   EXPECT_FALSE(s.reached_max_steps);
   EXPECT_GT(s.end_step, 0);
   EXPECT_EQ(core::read_checkpoint_info(s.last_checkpoint).step, s.end_step);
+}
+
+TEST(TrainFlopCount, CountsMatmulAndConvolutionByHand) {
+  // mm [64, 128] x [128, 32]: 2·64·128·32 FLOPs.
+  auto a = torch::randn({64, 128}), b = torch::randn({128, 32});
+  EXPECT_DOUBLE_EQ(count_flops([&] { torch::mm(a, b); }), 2.0 * 64 * 128 * 32);
+  // conv2d 3→8 channels, 3x3, on [2, 3, 16, 16] with padding 1: 2·(2·8·16·16)·(3·3·3) FLOPs.
+  auto x = torch::randn({2, 3, 16, 16}), w = torch::randn({8, 3, 3, 3});
+  const double conv = count_flops([&] { torch::conv2d(x, w, {}, 1, 1); });
+  EXPECT_DOUBLE_EQ(conv, 2.0 * (2 * 8 * 16 * 16) * (3 * 3 * 3));
 }
 
 }  // namespace

@@ -1,0 +1,183 @@
+#include "memoryvam/train/stage2.h"
+
+#include <filesystem>
+#include <unordered_set>
+
+#include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
+#include <torch/torch.h>
+
+#include "memoryvam/core/error.h"
+#include "memoryvam/core/seed.h"
+#include "memoryvam/memory/cue_gate.h"
+#include "memoryvam/memory/history_cache.h"
+#include "memoryvam/policy/policy.h"
+#include "memoryvam/policy/processor.h"
+
+namespace mvam::train {
+
+Stage2Options Stage2Options::from(const core::Config& cfg) {
+  Stage2Options o;
+  o.batch_size = cfg.get_or<int64_t>("stage2.batch_size", o.batch_size);
+  o.max_steps = cfg.get_or<int64_t>("stage2.max_steps", o.max_steps);
+  o.checkpoint_every = cfg.get_or<int64_t>("stage2.checkpoint_every", o.checkpoint_every);
+  o.log_every = cfg.get_or<int64_t>("stage2.log_every", o.log_every);
+  o.lambda_eos = cfg.get_or<double>("cue_gate.lambda", o.lambda_eos);
+  o.sigma_clip = cfg.get_or<double>("history.sigma_clip", o.sigma_clip);
+  o.frame_stride = cfg.get_or<int64_t>("policy.frame_stride", o.frame_stride);
+  o.optimizer = OptimizerOptions::from(cfg, "stage2");
+  o.validate();
+  return o;
+}
+
+void Stage2Options::validate() const {
+  if (batch_size < 1) throw Error("stage2.batch_size must be >= 1");
+  if (max_steps < 0) throw Error("stage2.max_steps must be >= 0");
+  if (lambda_eos < 0) throw Error("cue_gate.lambda must be >= 0");
+  if (sigma_clip < 0) throw Error("history.sigma_clip must be >= 0");
+  if (frame_stride < 1) throw Error("policy.frame_stride must be >= 1");
+  optimizer.validate();
+}
+
+std::vector<ParamGroup> freeze_all_except(torch::nn::Module& module, const std::vector<at::Tensor>& trainable) {
+  std::unordered_set<const void*> keep;
+  for (const auto& t : trainable) keep.insert(t.unsafeGetTensorImpl());
+  ParamGroup g{"base", {}, {}, 1.0};
+  size_t found = 0;
+  for (auto& item : module.named_parameters(/*recurse=*/true)) {
+    at::Tensor p = item.value();
+    if (keep.count(p.unsafeGetTensorImpl())) {
+      p.set_requires_grad(true);
+      g.params.push_back(p);
+      g.param_names.push_back(item.key());
+      ++found;
+    } else {
+      p.set_requires_grad(false);
+    }
+  }
+  if (found != keep.size())
+    throw Error("freeze_all_except: " + std::to_string(keep.size() - found) + " trainable tensor(s) are not parameters of the module");
+  if (g.params.empty()) throw Error("freeze_all_except: nothing left to train");
+  return {g};
+}
+
+void set_normalizer(policy::PolicyModelImpl& model, const TrainingData& data) {
+  torch::NoGradGuard no_grad;
+  auto& n = model.normalizer;
+  const auto a = policy::NormStats::from_data(data.all_actions());
+  n->action_mean.copy_(a.mean);
+  n->action_std.copy_(a.std);
+  if (model.proprio_dim() > 0) {
+    at::Tensor p = data.all_proprio();
+    if (p.size(1) != model.proprio_dim())
+      throw Error("policy.proprio_dim = " + std::to_string(model.proprio_dim()) + " but the data's proprio is " +
+                  std::to_string(p.size(1)) + " wide");
+    const auto s = policy::NormStats::from_data(p);
+    n->proprio_mean.copy_(s.mean);
+    n->proprio_std.copy_(s.std);
+  }
+}
+
+Stage2Task::Stage2Task(policy::PolicyModel model, const TrainingData& data, Stage2Options options, uint64_t seed)
+    : model_(std::move(model)),
+      data_(data),
+      options_(std::move(options)),
+      sampler_(data.lengths(), data::WindowOptions()
+                                   .context(model_->context_frames())
+                                   .horizon(model_->backbone->video_shape().future_frames)
+                                   .stride(options_.frame_stride)
+                                   .w_eos(model_->memory_config.gate.w_eos())
+                                   .seed(seed)),
+      seed_(seed) {
+  text_ = model_->text_encoder->encode(data.instructions());
+}
+
+std::vector<ParamGroup> Stage2Task::param_groups() { return freeze_all_except(*model_, model_->stage2_parameters()); }
+
+StepOutput Stage2Task::compute_loss(int64_t step) {
+  policy::PolicyModelImpl& m = *model_;
+  // Frozen parts run in eval mode; the trained heads in train mode.
+  m.autoencoder->eval();
+  m.backbone->module()->eval();
+  auto windows = sampler_.sample(step, options_.batch_size);
+  WindowBatch b = data_.batch(windows, m.memory_config.history, m.horizon(), m.memory_config.gate.w_eos());
+  policy::PolicyBatch pb;
+  pb.context = b.context;
+  pb.text = text_.index_select(b.instruction_ids);
+  pb.memory = m.has_memory() ? m.compress(memory::add_embedding_noise(b.history, options_.sigma_clip))
+                             : m.no_memory(options_.batch_size);
+  // Normalised proprio and actions with the statistics stored in the model.
+  if (m.proprio_dim() > 0) pb.proprio = (b.proprio - m.normalizer->proprio_mean) / m.normalizer->proprio_std;
+  at::Tensor actions = (b.actions - m.normalizer->action_mean) / m.normalizer->action_std;
+  backbone::BackboneFeatures f = m.features(pb, core::derive_seed(seed_, "stage2/features/" + std::to_string(step)));
+  policy::ActionLoss al = m.action_loss(f, pb, actions);
+  StepOutput out;
+  out.loss = al.loss;
+  out.metrics["action"] = al.loss.item<double>();
+  // Cue Gate loss on the same features (only variants with memory have a gate).
+  if (m.has_memory()) {
+    memory::CueGateOutput q = m.gate(f, pb);
+    at::Tensor eos = memory::cue_gate_loss(q.logits, b.complete, m.memory_config.gate.m_eos());
+    out.loss = out.loss + options_.lambda_eos * eos;
+    out.metrics["eos"] = eos.item<double>();
+  }
+  out.samples = options_.batch_size;
+  return out;
+}
+
+std::string Stage2Task::state_json() const {
+  return nlohmann::json{{"sampler", "window"}, {"seed", seed_}, {"frames", sampler_.num_frames()}}.dump();
+}
+
+std::string resolve_stage1_checkpoint(const std::string& path, const core::Config& cfg) {
+  namespace fs = std::filesystem;
+  if (fs::is_regular_file(path)) return path;
+  if (!fs::is_directory(path)) throw Error(path + ": no such Stage 1 checkpoint or run folder");
+  const bool memoryless = memory::MemoryConfig::from(cfg).variant == memory::MemoryVariant::kNone;
+  const std::string phase = (fs::path(path) / (memoryless ? "memoryless" : "memory")).string();
+  auto ckpt = latest_checkpoint(phase);
+  if (!ckpt) ckpt = latest_checkpoint(path);  // a folder that is itself a phase's run folder
+  if (!ckpt)
+    throw Error(path + ": no Stage 1 checkpoint in " + phase + "; run `memoryvam train stage1` first");
+  return *ckpt;
+}
+
+TrainSummary run_stage2(const core::Config& cfg_in, const std::vector<std::string>& files,
+                        const std::string& stage1_checkpoint, const std::string& out_dir, const RunBudget& budget) {
+  core::Config cfg = cfg_in;
+  Stage2Options opts = Stage2Options::from(cfg);
+  if (budget.max_steps > 0) opts.max_steps = budget.max_steps;
+  const uint64_t seed = core::derive_seed(static_cast<uint64_t>(cfg.get_or<int64_t>("run.seed", 0)), "stage2");
+
+  // Model: the variant's PolicyModel, warm-started from Stage 1 (its autoencoder gives the latents).
+  core::seed_everything(seed);
+  policy::PolicyModel model(cfg);
+  WarmStartReport ws = warm_start(*model, stage1_checkpoint);
+  bool fresh_memory_kv = false;
+  for (const auto& n : model->backbone->memory_parameter_names())
+    for (const auto& i : ws.initialised) fresh_memory_kv = fresh_memory_kv || i == "backbone." + n;
+  if (fresh_memory_kv) model->backbone->init_memory_from_text();
+  spdlog::info("stage2: warm start from {}: {} tensors loaded, {} initialised, {} ignored", stage1_checkpoint,
+               ws.loaded.size(), ws.initialised.size(), ws.ignored.size());
+
+  // Data, statistics and vocabulary; the vocabulary goes into the config every checkpoint carries.
+  TrainingDataOptions dopt;
+  dopt.embeddings = model->has_memory();
+  dopt.encoder_name = model->frame_encoder->name();
+  TrainingData data = TrainingData::load(files, dopt, &model->autoencoder);
+  set_normalizer(*model, data);
+  policy::set_instructions(cfg, data.instructions());
+
+  Stage2Task task(model, data, opts, seed);
+  TrainerOptions t;
+  t.run_dir = out_dir;
+  t.max_steps = opts.max_steps;
+  t.minutes = budget.minutes;
+  t.checkpoint_every = opts.checkpoint_every;
+  t.log_every = opts.log_every;
+  t.optimizer = opts.optimizer;
+  t.label = "stage2 " + memory::to_string(model->memory_config.variant);
+  return run_training(task, t, cfg);
+}
+
+}  // namespace mvam::train

@@ -1,0 +1,191 @@
+#include "memoryvam/train/training_data.h"
+
+#include <algorithm>
+#include <filesystem>
+
+#include <spdlog/spdlog.h>
+#include <torch/torch.h>
+
+#include "memoryvam/core/error.h"
+#include "memoryvam/data/embedding_cache.h"
+#include "memoryvam/data/hdf5_dataset.h"
+#include "memoryvam/memory/cue_gate.h"
+
+namespace mvam::train {
+
+namespace fs = std::filesystem;
+
+at::Tensor frames_for_autoencoder(const at::Tensor& frames, int64_t size) {
+  if (frames.dim() != 4 || frames.size(3) != 3 || frames.scalar_type() != at::kByte)
+    throw Error("frames_for_autoencoder: frames must be uint8 [N, H, W, 3], got " + c10::str(frames.sizes()));
+  at::Tensor x = frames.permute({0, 3, 1, 2}).to(at::kFloat).div(127.5).sub(1.0);
+  if (x.size(2) != size || x.size(3) != size)
+    x = torch::nn::functional::interpolate(
+        x, torch::nn::functional::InterpolateFuncOptions().size(std::vector<int64_t>{size, size}).mode(torch::kArea));
+  return x.contiguous();
+}
+
+std::vector<std::string> expand_dataset_paths(const std::vector<std::string>& paths) {
+  std::vector<std::string> out;
+  for (const auto& p : paths) {
+    if (fs::is_directory(p)) {
+      std::vector<std::string> found;
+      for (const auto& e : fs::directory_iterator(p))
+        if (e.path().extension() == ".hdf5") found.push_back(e.path().string());
+      std::sort(found.begin(), found.end());
+      if (found.empty()) throw Error(p + ": no .hdf5 datasets in this folder; run `memoryvam collect` first");
+      out.insert(out.end(), found.begin(), found.end());
+    } else {
+      if (!fs::exists(p)) throw Error(p + ": dataset file not found");
+      out.push_back(p);
+    }
+  }
+  if (out.empty()) throw Error("no datasets given; pass --data FILE.hdf5 (or a folder of them)");
+  return out;
+}
+
+void TrainingData::add(TrainingEpisode episode) {
+  episodes_.push_back(std::move(episode));
+  // Sorted vocabulary, ids re-derived: the ids do not depend on the order files were given in.
+  if (std::find(instructions_.begin(), instructions_.end(), episodes_.back().instruction) == instructions_.end()) {
+    instructions_.push_back(episodes_.back().instruction);
+    std::sort(instructions_.begin(), instructions_.end());
+  }
+  for (auto& e : episodes_)
+    e.instruction_id = std::find(instructions_.begin(), instructions_.end(), e.instruction) - instructions_.begin();
+}
+
+TrainingData TrainingData::load(const std::vector<std::string>& files, const TrainingDataOptions& options,
+                                backbone::ImageAutoencoder* autoencoder) {
+  TrainingData data;
+  torch::NoGradGuard no_grad;
+  for (const auto& file : files) {
+    data::DatasetReader reader(file);
+    data::EmbeddingCache cache;
+    if (options.embeddings) cache = data::read_embedding_cache(data::embedding_cache_path(file), options.encoder_name);
+    int64_t used = 0;
+    for (int64_t i = 0; i < reader.size(); ++i) {
+      if (options.max_demos_per_file > 0 && used >= options.max_demos_per_file) break;
+      const std::string& demo = reader.info().demos[static_cast<size_t>(i)];
+      data::ReadOptions ro;
+      ro.images = autoencoder != nullptr;
+      data::Episode ep = reader.read(i, ro);
+      if (options.successful_only && !ep.success) continue;
+      TrainingEpisode te;
+      te.task = ep.task;
+      te.instruction = ep.instruction;
+      te.source = file + ":" + demo;
+      te.actions = ep.actions.to(at::kFloat);
+      te.proprio = at::cat({ep.ee_pos, ep.ee_ori, ep.gripper_states}, 1).to(at::kFloat);
+      const int64_t T = te.actions.size(0);
+      // Latents of every frame, computed once in batches by the frozen autoencoder.
+      if (autoencoder) {
+        const int64_t size = (*autoencoder)->options.image_size();
+        std::vector<at::Tensor> parts;
+        for (int64_t s = 0; s < T; s += options.encode_batch) {
+          const int64_t n = std::min(options.encode_batch, T - s);
+          parts.push_back((*autoencoder)->to_latents(frames_for_autoencoder(ep.agentview_rgb.narrow(0, s, n), size)));
+        }
+        te.latents = at::cat(parts, 0);
+      }
+      // History embeddings from the cache, which must match the demo frame for frame.
+      if (options.embeddings) {
+        auto it = cache.demos.find(demo);
+        if (it == cache.demos.end())
+          throw Error(data::embedding_cache_path(file) + ": no embeddings for " + demo +
+                      "; rebuild the cache with `memoryvam embed --data " + file + "`");
+        if (it->second.size(0) != T)
+          throw Error(data::embedding_cache_path(file) + ": " + demo + " has " + std::to_string(it->second.size(0)) +
+                      " embeddings but " + std::to_string(T) + " frames; rebuild it with `memoryvam embed`");
+        te.embeddings = it->second;
+      }
+      data.add(std::move(te));
+      ++used;
+    }
+    spdlog::info("training data: {} demos from {}", used, file);
+  }
+  if (data.episodes_.empty()) throw Error("training data: no (successful) demos in the given files");
+  return data;
+}
+
+at::Tensor TrainingData::load_frames(const std::vector<std::string>& files, int64_t size, int64_t frame_every,
+                                     int64_t max_demos_per_file) {
+  if (frame_every < 1) throw Error("load_frames: frame_every must be >= 1");
+  std::vector<at::Tensor> parts;
+  for (const auto& file : files) {
+    data::DatasetReader reader(file);
+    const int64_t n = max_demos_per_file > 0 ? std::min(max_demos_per_file, reader.size()) : reader.size();
+    for (int64_t i = 0; i < n; ++i) {
+      data::Episode ep = reader.read(i);
+      at::Tensor idx = at::arange(0, ep.length(), frame_every, at::kLong);
+      at::Tensor f = frames_for_autoencoder(ep.agentview_rgb.index_select(0, idx), size);
+      // Back to uint8 so a large frame set stays small in memory.
+      parts.push_back(f.add(1.0).mul(127.5).round().clamp(0, 255).to(at::kByte).permute({0, 2, 3, 1}).contiguous());
+    }
+  }
+  if (parts.empty()) throw Error("load_frames: no frames in the given datasets");
+  return at::cat(parts, 0);
+}
+
+std::vector<int64_t> TrainingData::lengths() const {
+  std::vector<int64_t> out;
+  for (const auto& e : episodes_) out.push_back(e.length());
+  return out;
+}
+
+at::Tensor TrainingData::all_actions() const {
+  std::vector<at::Tensor> parts;
+  for (const auto& e : episodes_) parts.push_back(e.actions);
+  return at::cat(parts, 0);
+}
+
+at::Tensor TrainingData::all_proprio() const {
+  std::vector<at::Tensor> parts;
+  for (const auto& e : episodes_) parts.push_back(e.proprio);
+  return at::cat(parts, 0);
+}
+
+WindowBatch TrainingData::batch(const std::vector<data::Window>& windows, const memory::HistoryOptions& history,
+                                int64_t action_horizon, int64_t w_eos) const {
+  const int64_t B = static_cast<int64_t>(windows.size());
+  if (B == 0) throw Error("TrainingData::batch: no windows");
+  std::vector<at::Tensor> ctx, fut, fut_valid, hist, acts, prop;
+  std::vector<int64_t> ids, steps, lens;
+  for (const auto& w : windows) {
+    const TrainingEpisode& e = episodes_.at(static_cast<size_t>(w.episode));
+    const int64_t T = e.length();
+    // Latent clips: context and future frames gathered by index.
+    if (e.latents.defined()) {
+      ctx.push_back(e.latents.index_select(0, at::tensor(w.context, at::kLong)));
+      fut.push_back(e.latents.index_select(0, at::tensor(w.future, at::kLong)));
+    }
+    std::vector<uint8_t> valid(w.future_valid.begin(), w.future_valid.end());
+    fut_valid.push_back(at::tensor(valid, at::kByte).to(at::kBool));
+    // History: frames 0..t of the cached embeddings (the memory area applies the cap).
+    if (e.embeddings.defined()) hist.push_back(e.embeddings.narrow(0, 0, w.history_length));
+    // Action chunk a_t .. a_{t+H_a-1}, the last action repeated past the episode end.
+    if (action_horizon > 0) {
+      at::Tensor idx = at::arange(w.t, w.t + action_horizon, at::kLong).clamp_max(T - 1);
+      acts.push_back(e.actions.index_select(0, idx));
+    }
+    prop.push_back(e.proprio[w.t]);
+    ids.push_back(e.instruction_id);
+    steps.push_back(w.t);
+    lens.push_back(T);
+  }
+  WindowBatch b;
+  if (!ctx.empty()) {
+    b.context = at::stack(ctx);
+    b.future = at::stack(fut);
+  }
+  b.future_valid = at::stack(fut_valid);
+  b.instruction_ids = at::tensor(ids, at::kLong);
+  b.step = at::tensor(steps, at::kLong);
+  b.complete = memory::eos_labels(b.step, at::tensor(lens, at::kLong), w_eos);
+  if (!hist.empty()) b.history = memory::pad_histories(hist, history.t_max(), history.overflow());
+  if (!acts.empty()) b.actions = at::stack(acts);
+  b.proprio = at::stack(prop);
+  return b;
+}
+
+}  // namespace mvam::train

@@ -1,0 +1,266 @@
+// Autoencoder, embedding cache, Stage 1 and Stage 2 on the tiny preset and a synthetic two-task dataset.
+#include <filesystem>
+
+#include <torch/torch.h>
+
+#include "memoryvam/backbone/frame_encoder.h"
+#include "memoryvam/core/checkpoint.h"
+#include "memoryvam/core/config.h"
+#include "memoryvam/core/module_io.h"
+#include "memoryvam/core/safetensors.h"
+#include "memoryvam/core/seed.h"
+#include "memoryvam/data/embedding_cache.h"
+#include "memoryvam/policy/policy.h"
+#include "memoryvam/train/autoencoder_trainer.h"
+#include "memoryvam/train/embed.h"
+#include "memoryvam/train/stage1.h"
+#include "memoryvam/train/stage2.h"
+#include "support/fixture.h"
+#include "train/synthetic_data.h"
+
+namespace mvam::train {
+namespace {
+
+/// One dataset folder shared by the tests of this file: two tasks, 3 demos each, 16 frames, embedded.
+class TrainStages : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new mvam::test::TempDir();
+    files_ = {dir_->file("slide_right.hdf5"), dir_->file("slide_down.hdf5")};
+    mvam::test::write_synthetic_dataset(files_[0], 0, 3, 16);
+    mvam::test::write_synthetic_dataset(files_[1], 1, 3, 16);
+    for (const auto& f : files_) embed_dataset(cfg(), f);
+    RunBudget b;
+    ae_ = run_autoencoder_training(cfg(), files_, dir_->file("ae"), b).weights_path;
+  }
+  static void TearDownTestSuite() { delete dir_; }
+  static core::Config cfg() { return core::Config::load_preset("tiny"); }
+
+  static mvam::test::TempDir* dir_;
+  static std::vector<std::string> files_;
+  static std::string ae_;
+};
+mvam::test::TempDir* TrainStages::dir_ = nullptr;
+std::vector<std::string> TrainStages::files_;
+std::string TrainStages::ae_;
+
+TEST_F(TrainStages, EmbeddingCacheHoldsTheEncoderOutputPerFrame) {
+  auto cache = data::read_embedding_cache(data::embedding_cache_path(files_[0]));
+  ASSERT_EQ(cache.demos.size(), 3u);
+  auto enc = backbone::make_frame_encoder(cfg());
+  EXPECT_EQ(cache.encoder, enc->name());
+  auto ep = data::read_dataset(files_[0])[1];
+  const at::Tensor& e = cache.demos.at("demo_1");
+  ASSERT_EQ(e.sizes(), (at::IntArrayRef{16, 512}));
+  EXPECT_TRUE(mvam::test::all_close(e[7], enc->encode(ep.agentview_rgb.narrow(0, 7, 1))[0], 1e-6));
+  // A cache from another encoder is refused with the fix.
+  EXPECT_THROW(data::read_embedding_cache(data::embedding_cache_path(files_[0]), "clip:vit-b/32"), mvam::Error);
+}
+
+TEST_F(TrainStages, AutoencoderTrainedAndSaved) {
+  backbone::ImageAutoencoder ae(backbone::ImageAutoencoderOptions::from(cfg()));
+  core::load_module(*ae, ae_);
+  EXPECT_NE(ae->latent_scale(), 1.0);  // calibrated
+  auto m = core::read_safetensors(ae_).metadata;
+  EXPECT_EQ(m.at("steps"), "20");
+}
+
+TEST_F(TrainStages, WindowBatchHasTheDocumentedShapes) {
+  core::seed_everything(0);
+  Stage1Model model(cfg());
+  core::load_module(*model->autoencoder, ae_);
+  TrainingData data = TrainingData::load(files_, {}, &model->autoencoder);
+  ASSERT_EQ(data.episodes().size(), 6u);
+  EXPECT_EQ(data.instructions(), (std::vector<std::string>{"move the block down", "move the block to the right"}));
+  data::WindowSampler s(data.lengths(), window_options(*model, 1, 0));
+  auto w = s.sample(0, 3);
+  w[0] = data::make_window(0, 16, 15, s.options());  // last frame: complete, future past the end
+  WindowBatch b = data.batch(w, model->memory_config.history, /*action_horizon=*/8, /*w_eos=*/10);
+  EXPECT_EQ(b.context.sizes(), (at::IntArrayRef{3, 2, 4, 8, 8}));
+  EXPECT_EQ(b.future.sizes(), (at::IntArrayRef{3, 2, 4, 8, 8}));
+  EXPECT_EQ(b.history.embeddings.size(1), 64);  // tiny t_max
+  EXPECT_EQ(b.history.mask[0].sum().item<int64_t>(), 16);  // frames 0..15
+  EXPECT_EQ(b.complete[0].item<float>(), 1.0f);
+  EXPECT_FALSE(b.future_valid[0].any().item<bool>());
+  EXPECT_EQ(b.actions.sizes(), (at::IntArrayRef{3, 8, 7}));
+  EXPECT_TRUE(torch::equal(b.actions[0][7], data.episodes()[0].actions[15]));  // last action repeated
+  EXPECT_EQ(b.proprio.sizes(), (at::IntArrayRef{3, 8}));
+  // The latents are the autoencoder's of the episode's frames.
+  EXPECT_TRUE(torch::equal(b.context[0][1], data.episodes()[0].latents[15]));
+}
+
+TEST_F(TrainStages, Stage1MemoryParametersGetTenTimesTheLearningRate) {
+  core::seed_everything(0);
+  Stage1Model model(cfg());
+  auto groups = group_parameters(*model, model->group_rules(10.0));
+  ASSERT_EQ(groups.size(), 2u);
+  bool saw_recap = false, saw_kv = false, saw_gate = false, saw_recon = false;
+  for (const auto& n : groups[1].param_names) {
+    saw_recap |= n.rfind("recap.", 0) == 0;
+    saw_recon |= n.rfind("recon.", 0) == 0;
+    saw_gate |= n.rfind("cue_gate.", 0) == 0;
+    saw_kv |= n.find("to_k_mem") != std::string::npos;
+    EXPECT_EQ(n.rfind("autoencoder.", 0), std::string::npos) << n;
+  }
+  EXPECT_TRUE(saw_recap && saw_recon && saw_gate && saw_kv);
+  for (const auto& n : groups[0].param_names) {
+    EXPECT_EQ(n.find("_mem"), std::string::npos) << n << " belongs in the memory group";
+    EXPECT_NE(n.rfind("backbone.", 0), std::string::npos) << n;
+  }
+  OptimizerOptions o;
+  o.lr(2e-4);
+  GroupedOptimizer opt(groups, o);
+  EXPECT_DOUBLE_EQ(opt.lr("memory"), 2e-3);
+  EXPECT_FALSE(model->autoencoder->parameters()[0].requires_grad());
+}
+
+TEST_F(TrainStages, Stage1LossDecreasesWhenOverfittingOneBatch) {
+  core::seed_everything(1);
+  Stage1Model model(cfg());
+  core::load_module(*model->autoencoder, ae_);
+  TrainingData data = TrainingData::load(files_, {}, &model->autoencoder);
+  data::WindowSampler s(data.lengths(), window_options(*model, 1, 0));
+  WindowBatch b = data.batch(s.sample(0, 4), model->memory_config.history, 0, 10);
+  auto text = model->text_encoder->encode(data.instructions()).index_select(b.instruction_ids);
+  Stage1Options so = Stage1Options::from(cfg());
+  so.sigma_clip = 0.0;
+  OptimizerOptions oo;
+  oo.lr(2e-3).weight_decay(0.0);
+  GroupedOptimizer opt(group_parameters(*model, model->group_rules(1.0)), oo);
+  std::vector<double> video, recon, eos;
+  for (int i = 0; i < 60; ++i) {
+    torch::manual_seed(7);  // the same diffusion noise every step: a fixed objective
+    Stage1Loss l = stage1_loss(*model, b, text, so, /*seed=*/3);
+    opt.zero_grad();
+    l.loss.backward();
+    opt.step(i);
+    video.push_back(l.video.item<double>());
+    recon.push_back(l.recon.item<double>());
+    eos.push_back(l.eos.item<double>());
+  }
+  EXPECT_LT(video.back(), 0.5 * video.front()) << video.front() << " -> " << video.back();
+  EXPECT_LT(recon.back(), 0.5 * recon.front()) << recon.front() << " -> " << recon.back();
+  EXPECT_LT(eos.back(), 0.5 * eos.front()) << eos.front() << " -> " << eos.back();
+}
+
+TEST_F(TrainStages, Stage1ResumesToTheSameLossAfterAKill) {
+  core::Config c = cfg();
+  Stage1Options so = Stage1Options::from(c);
+  auto run = [&](const std::string& dir, int64_t kill_after) {
+    core::seed_everything(5);
+    Stage1Model m(c);
+    core::load_module(*m->autoencoder, ae_);
+    TrainingData data = TrainingData::load(files_, {}, &m->autoencoder);
+    Stage1Task task(m, data, so, 5);
+    TrainerOptions t;
+    t.run_dir = dir;
+    t.max_steps = 6;
+    t.checkpoint_every = 2;
+    t.optimizer = so.optimizer;
+    if (kill_after > 0)
+      t.on_step = [kill_after](int64_t s) {
+        if (s == kill_after) throw std::runtime_error("kill");
+      };
+    return run_training(task, t, c);
+  };
+  auto full = run(dir_->file("s1_full"), 0);
+  EXPECT_THROW(run(dir_->file("s1_killed"), 3), std::runtime_error);
+  auto rest = run(dir_->file("s1_killed"), 0);
+  ASSERT_EQ(rest.start_step, 2);
+  ASSERT_EQ(rest.losses.size(), 4u);
+  for (size_t i = 0; i < 4; ++i) EXPECT_EQ(rest.losses[i], full.losses[2 + i]) << "step " << 3 + i;
+}
+
+TEST_F(TrainStages, Stage1WarmStartsTheMemoryModelFromTheMemorylessRun) {
+  const std::string out = dir_->file("s1");
+  Stage1Result r = run_stage1(cfg(), files_, ae_, out, {});
+  ASSERT_FALSE(r.memoryless_checkpoint.empty());
+  EXPECT_EQ(core::read_checkpoint_info(r.memoryless_checkpoint).step, 4);
+  EXPECT_EQ(core::read_checkpoint_info(r.final_checkpoint).step, 4);
+  EXPECT_EQ(r.memory.start_step, 0);
+  // The memoryless run has no memory weights; the memory run has all of them.
+  auto a = core::read_safetensors(r.memoryless_checkpoint).tensors;
+  auto b = core::read_safetensors(r.final_checkpoint).tensors;
+  EXPECT_EQ(a.count("model/recap.latents"), 0u);
+  EXPECT_EQ(b.count("model/recap.latents"), 1u);
+  // Re-running is a no-op resume of the finished phases.
+  Stage1Result again = run_stage1(cfg(), files_, ae_, out, {});
+  EXPECT_EQ(again.memory.start_step, 4);
+  EXPECT_TRUE(again.memory.losses.empty());
+
+  // The warm start itself: memoryless weights loaded, memory K/V copied from the text K/V.
+  core::seed_everything(9);
+  Stage1Model m(cfg());
+  WarmStartReport ws = warm_start(*m, r.memoryless_checkpoint);
+  m->backbone->init_memory_from_text();
+  EXPECT_FALSE(ws.initialised.empty());
+  for (const auto& n : ws.initialised)
+    EXPECT_TRUE(n.rfind("recap.", 0) == 0 || n.rfind("recon.", 0) == 0 || n.rfind("cue_gate.", 0) == 0 ||
+                n.find("_mem") != std::string::npos)
+        << n << " should have come from the memoryless checkpoint";
+  auto state = core::module_state(*m);
+  for (const auto& [k, v] : state)
+    if (k.find("to_k_mem") != std::string::npos) {
+      std::string text_key = k;
+      text_key.replace(text_key.find("to_k_mem"), 8, "to_k");
+      ASSERT_TRUE(state.count(text_key)) << text_key;
+      EXPECT_TRUE(torch::equal(v, state.at(text_key))) << k;
+    }
+}
+
+TEST_F(TrainStages, Stage2FreezesTheBackboneAndServesAPolicy) {
+  const std::string s1 = dir_->file("s1_for_s2");
+  Stage1Result r1 = run_stage1(cfg(), files_, ae_, s1, {});
+  const std::string ckpt = resolve_stage1_checkpoint(s1, cfg());
+  EXPECT_EQ(ckpt, r1.final_checkpoint);
+  const std::string out = dir_->file("s2");
+  TrainSummary s = run_stage2(cfg(), files_, ckpt, out, {});
+  EXPECT_EQ(s.end_step, 4);
+  auto before = core::read_safetensors(ckpt).tensors;
+  auto after = core::read_safetensors(s.last_checkpoint).tensors;
+  // Frozen: every backbone weight except the Pathway 1 projections, and the autoencoder, are bit-identical.
+  int frozen = 0, moved_mem = 0;
+  for (const auto& [k, v] : before) {
+    if (k.rfind("model/backbone.", 0) != 0 && k.rfind("model/autoencoder.", 0) != 0) continue;
+    ASSERT_TRUE(after.count(k)) << k;
+    if (k.find("_mem") != std::string::npos) {
+      moved_mem += !torch::equal(v, after.at(k));
+    } else {
+      EXPECT_TRUE(torch::equal(v, after.at(k))) << k << " changed in Stage 2";
+      ++frozen;
+    }
+  }
+  EXPECT_GT(frozen, 10);
+  EXPECT_GT(moved_mem, 0);
+  // The recap kept training.
+  EXPECT_FALSE(torch::equal(before.at("model/recap.latents"), after.at("model/recap.latents")));
+  // Normalisation statistics of the dataset are in the checkpoint.
+  TrainingData data = TrainingData::load(files_, {}, nullptr);
+  auto stats = policy::NormStats::from_data(data.all_actions());
+  EXPECT_TRUE(mvam::test::all_close(after.at("model/normalizer.action_mean"), stats.mean, 1e-6));
+  // The checkpoint is a policy: it loads, knows the vocabulary and acts.
+  policy::Policy p = policy::Policy::load(s.last_checkpoint);
+  EXPECT_EQ(p.processor().instructions(), data.instructions());
+  p.reset();
+  policy::PolicyObservation obs;
+  obs.agentview_rgb = data::read_dataset(files_[0])[0].agentview_rgb[0];
+  obs.proprio = data.episodes()[0].proprio[0];
+  auto a = p.infer(obs, "move the block down");
+  EXPECT_EQ(a.actions.sizes(), (at::IntArrayRef{8, 7}));
+  EXPECT_THROW(p.infer(obs, "juggle"), mvam::Error);
+}
+
+TEST_F(TrainStages, Stage2NoneVariantTrainsWithoutMemory) {
+  core::Config c = cfg();
+  c.set("run.variant=\"none\"");
+  const std::string s1 = dir_->file("s1_none");
+  Stage1Result r1 = run_stage1(c, files_, ae_, s1, {});
+  EXPECT_TRUE(r1.memory.losses.empty());
+  const std::string ckpt = resolve_stage1_checkpoint(s1, c);
+  TrainSummary s = run_stage2(c, files_, ckpt, dir_->file("s2_none"), {});
+  EXPECT_EQ(s.end_step, 4);
+  EXPECT_EQ(core::read_safetensors(s.last_checkpoint).tensors.count("model/recap.latents"), 0u);
+}
+
+}  // namespace
+}  // namespace mvam::train

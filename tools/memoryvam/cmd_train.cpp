@@ -1,0 +1,119 @@
+// memoryvam train autoencoder|stage1|stage2: argument parsing only; the loops live in mvam::train.
+#include <cstdio>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "commands.h"
+#include "memoryvam/core/atomic_file.h"
+#include "memoryvam/core/log.h"
+#include "memoryvam/train/autoencoder_trainer.h"
+#include "memoryvam/train/stage1.h"
+#include "memoryvam/train/stage2.h"
+
+namespace mvam::cli {
+
+namespace {
+
+/// Options every training subcommand shares.
+struct TrainArgs {
+  PresetOptions preset;
+  std::vector<std::string> data;
+  std::string out;
+  std::string variant;
+  int64_t max_steps = 0;
+  double minutes = 0.0;
+  void add_to(CLI::App* cmd, const std::string& default_out) {
+    preset.add_to(cmd);
+    out = default_out;
+    cmd->add_option("--data", data, "dataset .hdf5 files or folders of them")->required();
+    cmd->add_option("--out", out, "run folder (resumes when it has checkpoints)")->capture_default_str();
+    cmd->add_option("--max-steps", max_steps, "stop after this many steps (default: the preset's)");
+    cmd->add_option("--minutes", minutes, "wall-clock budget of this invocation; checkpoints and stops when spent");
+  }
+  core::Config config() const {
+    core::Config cfg = preset.resolve();
+    if (!variant.empty()) cfg.set("run.variant=\"" + variant + "\"");
+    return cfg;
+  }
+  train::RunBudget budget() const { return {max_steps, minutes}; }
+};
+
+void start_log(const std::string& out) {
+  core::make_dirs(out);
+  core::add_log_file(out + "/log.txt");
+}
+
+}  // namespace
+
+void add_train_command(CLI::App& app) {
+  auto* train = app.add_subcommand("train", "train the autoencoder, Stage 1 (video + memory) or Stage 2 (actions)");
+  train->require_subcommand(1);
+
+  // train autoencoder
+  {
+    auto* cmd = train->add_subcommand("autoencoder", "train the KL image autoencoder on dataset frames, then freeze it");
+    auto a = std::make_shared<TrainArgs>();
+    a->add_to(cmd, "runs/autoencoder");
+    cmd->callback([a] {
+      start_log(a->out);
+      auto r = train::run_autoencoder_training(a->config(), train::expand_dataset_paths(a->data), a->out, a->budget());
+      std::printf("autoencoder: %s (steps %lld, reconstruction MSE %.5f, latent scale %.4f)\n", r.weights_path.c_str(),
+                  static_cast<long long>(r.summary.end_step), r.eval_recon_mse, r.latent_scale);
+    });
+  }
+
+  // train stage1
+  {
+    auto* cmd = train->add_subcommand("stage1", "Stage 1: video loss + recon + eos; memoryless run, then warm-started memory run");
+    auto a = std::make_shared<TrainArgs>();
+    auto ae = std::make_shared<std::string>();
+    a->add_to(cmd, "runs/stage1");
+    cmd->add_option("--autoencoder", *ae, "autoencoder weights from `train autoencoder`")->required();
+    cmd->add_option("--variant", a->variant, "none, pathway1, pathway2 or full (default: the preset's run.variant)");
+    auto flops = std::make_shared<bool>(false);
+    cmd->add_flag("--count-flops", *flops, "count the FLOPs of a training step of each phase and report GFLOP/s");
+    cmd->callback([a, ae, flops] {
+      start_log(a->out);
+      train::RunBudget budget = a->budget();
+      budget.count_flops = *flops;
+      auto r = train::run_stage1(a->config(), train::expand_dataset_paths(a->data), *ae, a->out, budget);
+      std::printf("stage1: memoryless %s\nstage1: final %s\n", r.memoryless_checkpoint.c_str(), r.final_checkpoint.c_str());
+      // Throughput of the steps this invocation took, and what share of a 140 GFLOP/s BLAS peak that is.
+      auto report = [](const char* phase, const train::TrainSummary& s, const train::StepFlops& f, int64_t batch) {
+        if (s.losses.empty()) return;
+        const double steps_per_s = static_cast<double>(s.losses.size()) / s.seconds;
+        std::printf("stage1 %s: %zu steps in %.1f s, %.2f samples/s", phase, s.losses.size(), s.seconds,
+                    s.samples_per_second);
+        if (f.step > 0)
+          std::printf(", %.3f GFLOP/step (forward %.3f, feature pass %.3f), %.2f GFLOP/s = %.1f%% of 140 GFLOP/s",
+                      f.step / 1e9, f.forward / 1e9, f.feature_pass / 1e9, f.step * steps_per_s / 1e9,
+                      100.0 * f.step * steps_per_s / 140e9);
+        std::printf(" (batch %lld)\n", static_cast<long long>(batch));
+      };
+      const int64_t batch = train::Stage1Options::from(a->config()).batch_size;
+      report("memoryless", r.memoryless, r.memoryless_flops, batch);
+      report("memory", r.memory, r.memory_flops, batch);
+    });
+  }
+
+  // train stage2
+  {
+    auto* cmd = train->add_subcommand("stage2", "Stage 2: frozen backbone, train memory + action decoder on the action loss");
+    auto a = std::make_shared<TrainArgs>();
+    auto s1 = std::make_shared<std::string>();
+    a->add_to(cmd, "runs/stage2");
+    cmd->add_option("--stage1", *s1, "Stage 1 checkpoint, or a Stage 1 run folder")->required();
+    cmd->add_option("--variant", a->variant, "none, pathway1, pathway2 or full (default: the preset's run.variant)");
+    cmd->callback([a, s1] {
+      start_log(a->out);
+      core::Config cfg = a->config();
+      const std::string ckpt = train::resolve_stage1_checkpoint(*s1, cfg);
+      auto r = train::run_stage2(cfg, train::expand_dataset_paths(a->data), ckpt, a->out, a->budget());
+      std::printf("stage2: %s (steps %lld, loss %.4f)\n", r.last_checkpoint.c_str(), static_cast<long long>(r.end_step),
+                  r.last_loss);
+    });
+  }
+}
+
+}  // namespace mvam::cli
