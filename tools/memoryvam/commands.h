@@ -22,5 +22,8 @@ void add_info_command(CLI::App& app);
 void add_tasks_command(CLI::App& app);
 /// `bench policy` (creates the `bench` group when it does not exist yet).
 void add_bench_policy_command(CLI::App& app);
+/// `train autoencoder|stage1|stage2`.
+void add_train_command(CLI::App& app);
+void add_embed_command(CLI::App& app);
 
 }  // namespace mvam::cli
