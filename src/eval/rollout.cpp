@@ -39,9 +39,9 @@ EndReason env_end_reason(const std::string& reason) {
 
 // One batch of lockstep episodes: seeds [first, first + n).
 void run_batch(policy::Policy& policy, const std::string& task, const RolloutOptions& o, int64_t first, int64_t n,
-               std::vector<EpisodeResult>& out, core::Progress& bar) {
+               std::vector<EpisodeResult>& out, std::vector<at::Tensor>* frames, core::Progress& bar) {
   sim::EnvOptions env_opts;
-  env_opts.resolution = o.resolution;
+  env_opts.resolution = static_cast<int>(policy.processor().options().image_height());
   env_opts.render_eye_in_hand = false;
   // The policy decides when to stop (Cue Gate); the env only ends an episode on failure or at t_max.
   env_opts.success_hold_steps = -1;
@@ -51,12 +51,14 @@ void run_batch(policy::Policy& policy, const std::string& task, const RolloutOpt
   std::vector<EpisodeResult> res(n);
   std::vector<bool> finished(n, false);
   std::vector<std::unique_ptr<sim::VideoWriter>> videos(n);
+  std::vector<std::vector<at::Tensor>> kept(n);
   for (int64_t b = 0; b < n; ++b) {
     envs.emplace_back(task, env_opts);
-    obs.push_back(envs[b].reset(eval_seed(first + b)));
+    obs.push_back(envs[b].reset(o.seed_base + first + b));
+    if (frames) kept[b].push_back(to_policy_observation(obs[b]).agentview_rgb);
     auto& r = res[b];
     r.task = task;
-    r.seed = eval_seed(first + b);
+    r.seed = o.seed_base + first + b;
     r.variant = o.variant;
     r.backbone = o.backbone;
     r.subgoals_total = envs[b].task().goal_length;
@@ -97,6 +99,7 @@ void run_batch(policy::Policy& policy, const std::string& task, const RolloutOpt
       r.success = s.success;
       if (r.completion_step < 0 && s.subgoals_done == s.subgoals_total) r.completion_step = envs[b].t();
       if (videos[b]) videos[b]->add_frame(s.obs.agentview_rgb.data());
+      if (frames) kept[b].push_back(to_policy_observation(s.obs).agentview_rgb);
       if (s.done) {
         r.end_reason = env_end_reason(s.end_reason);
         finished[b] = true;
@@ -107,6 +110,7 @@ void run_batch(policy::Policy& policy, const std::string& task, const RolloutOpt
   for (int64_t b = 0; b < n; ++b) {
     res[b].gate_trace = chunker.gate_trace(b);
     if (videos[b]) videos[b]->close();
+    if (frames) frames->push_back(torch::stack(kept[b]));
     out.push_back(std::move(res[b]));
   }
   bar.update(n);
@@ -114,13 +118,14 @@ void run_batch(policy::Policy& policy, const std::string& task, const RolloutOpt
 
 }  // namespace
 
-std::vector<EpisodeResult> run_rollouts(policy::Policy& policy, const std::string& task, const RolloutOptions& o) {
+std::vector<EpisodeResult> run_rollouts(policy::Policy& policy, const std::string& task, const RolloutOptions& o,
+                                        std::vector<at::Tensor>* frames) {
   if (o.episodes <= 0) throw Error("run_rollouts: episodes must be positive, got " + std::to_string(o.episodes));
   const int64_t per_batch = o.num_envs > 0 ? std::min(o.num_envs, o.episodes) : o.episodes;
   std::vector<EpisodeResult> out;
   core::Progress bar(fmt::format("eval {} {}/{}", task, o.backbone, o.variant), o.episodes, "ep");
   for (int64_t first = 0; first < o.episodes; first += per_batch)
-    run_batch(policy, task, o, first, std::min(per_batch, o.episodes - first), out, bar);
+    run_batch(policy, task, o, first, std::min(per_batch, o.episodes - first), out, frames, bar);
   bar.finish();
   return out;
 }

@@ -6,10 +6,11 @@
 //   opts.episodes = 20; opts.variant = "full"; opts.backbone = "unet"; opts.video_dir = "runs/small/eval/videos";
 //   std::vector<mvam::eval::EpisodeResult> r = mvam::eval::run_rollouts(policy, "bowl_x3", opts);
 //
-// Episode i starts from seed eval_seed(i), which never collides with the training seeds collect uses
-// (0 .. 999999). An episode ends when the Cue Gate fires (q ≥ τ), at the task horizon t_max, or when the
+// Episode i starts from seed seed_base + i (eval.seed_base, default 1 000 000; collection derives its seeds by
+// hashing, see eval/demonstrations.h). An episode ends when the Cue Gate fires (q ≥ τ), at the task horizon t_max, or when the
 // environment fails it (overshoot, wrong choice); its success is the environment's verdict at that moment.
-// Each environment's memory is kept apart by the policy (Policy::reset(B)).
+// Each environment's memory is kept apart by the policy (Policy::reset(B)). Environments render at the policy's
+// image size.
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -23,18 +24,12 @@ struct Observation;
 
 namespace mvam::eval {
 
-/// First evaluation seed; training data uses seeds below it.
-inline constexpr int64_t kEvalSeedBase = 1000000;
-
-/// Seed of evaluation episode i.
-inline int64_t eval_seed(int64_t i) { return kEvalSeedBase + i; }
-
 struct RolloutOptions {
   int64_t episodes = 20;
+  /// Episode i starts from seed seed_base + i (EvalOptions::seed_base).
+  int64_t seed_base = 1000000;
   /// Environments stepped in lockstep per batch (0 = all episodes at once).
   int64_t num_envs = 0;
-  /// Render size of the environments; must match the policy's image size.
-  int resolution = 64;
   /// Step limit; 0 = the task's horizon.
   int64_t max_steps = 0;
   /// Labels written into every EpisodeResult.
@@ -49,6 +44,8 @@ struct RolloutOptions {
 policy::PolicyObservation to_policy_observation(const sim::Observation& obs);
 
 /// Runs `options.episodes` closed-loop episodes of `task` and returns one result per episode, in seed order.
-std::vector<EpisodeResult> run_rollouts(policy::Policy& policy, const std::string& task, const RolloutOptions& options);
+/// When `frames` is given it receives each episode's agent-view frames [T + 1, H, W, 3] uint8 (for the stop ratio).
+std::vector<EpisodeResult> run_rollouts(policy::Policy& policy, const std::string& task, const RolloutOptions& options,
+                                        std::vector<at::Tensor>* frames = nullptr);
 
 }  // namespace mvam::eval

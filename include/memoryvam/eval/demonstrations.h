@@ -1,0 +1,35 @@
+#pragma once
+// Demonstration collection: a task's scripted expert in the simulator, written as a LIBERO-layout HDF5 file
+// (data/hdf5_dataset.h). This glue lives in eval because it is the lowest area that sees both sim and data.
+//
+//   mvam::eval::CollectOptions o;  o.episodes = 50;  o.resolution = 64;
+//   auto s = mvam::eval::collect_demonstrations("bowl_x3", "data/bowl_x3.hdf5", o);
+//   // s.written == 50, s.successes / s.attempts = the expert's success rate
+//
+// Failed expert episodes are dropped by default (a demonstration set shows successes, like LIBERO's human demos)
+// and collection continues with further seeds until `episodes` successes are written; keep_failed writes them too
+// (attribute success = 0). Episode seeds are derived from (seed, task, attempt); evaluation uses seed_base + i.
+#include <cstdint>
+#include <string>
+
+namespace mvam::eval {
+
+struct CollectOptions {
+  int64_t episodes = 50;  ///< episodes to write
+  uint64_t seed = 0;      ///< base seed
+  int resolution = 128;   ///< square camera resolution
+  int compression = 4;    ///< gzip level 0-9 for the images
+  bool keep_failed = false;
+};
+
+struct CollectSummary {
+  int64_t written = 0, attempts = 0, successes = 0, steps = 0;
+  double seconds = 0.0, megabytes = 0.0;
+  double expert_success_rate() const { return attempts ? double(successes) / double(attempts) : 0.0; }
+};
+
+/// Collects into `out_path` (written under a temporary name, renamed when complete). Throws mvam::Error for an
+/// unknown task or when the expert fails more than half of 2·episodes + 10 attempts.
+CollectSummary collect_demonstrations(const std::string& task, const std::string& out_path, const CollectOptions& options);
+
+}  // namespace mvam::eval

@@ -1,0 +1,56 @@
+#pragma once
+// The paper's experiments end to end: collect → autoencoder → embedding cache → Stage 1 (memoryless warm start,
+// then memory) → Stage 2 for every variant → closed-loop evaluation → one report folder.
+//
+//   auto cfg = mvam::core::Config::load_preset("small");
+//   auto plan = mvam::eval::PipelinePlan::from(cfg, "demo");          // or "reproduce"
+//   auto r = mvam::eval::run_pipeline(cfg, plan);                    // r.report_path = <out>/report/report.md
+//
+// Run folder (<out>):
+//   data/<task>.hdf5 (+ .embeddings.safetensors)    demonstrations and their embedding caches
+//   autoencoder/                                     the frozen image autoencoder
+//   stage1_<backbone>[_norecon]/{memoryless,memory}  Stage 1 runs (resumable trainer folders)
+//   stage2_<backbone>_<variant>/                     Stage 2 runs; their last checkpoint is the policy
+//   eval/<backbone>_<variant>/<task>.json            rollout results, one file per task (videos/ beside them)
+//   report/                                          report.md, tables (md/csv/json), plots, configs, phases.json
+// Running again resumes: finished phases (recorded in report/phases.json) are skipped, an interrupted training
+// run continues from its newest checkpoint, and evaluation redoes only the tasks without a result file.
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "memoryvam/core/config.h"
+
+namespace mvam::eval {
+
+/// What to run; read from the config's [reproduce] or [demo] section.
+struct PipelinePlan {
+  std::string name;  ///< "reproduce" or "demo"
+  std::string out_dir;
+  std::vector<std::string> tasks, variants, backbones;
+  int64_t demos_per_task = 20;
+  int resolution = 64;
+  int64_t eval_episodes = 20;
+  /// Also train and evaluate the full model without L_recon (Table 3b).
+  bool recon_ablation = false;
+  /// Also evaluate the full model with shuffled history (the shuffled-memory control).
+  bool shuffled_control = false;
+  /// Config overrides applied before anything is built ("stage1.max_steps=200", ...).
+  std::vector<std::string> overrides;
+  /// Reads [<section>]: out_dir, tasks, variants, backbones, demos_per_task, resolution, eval_episodes,
+  /// recon_ablation, shuffled_control, overrides. Validates task, variant and backbone names.
+  static PipelinePlan from(const core::Config& cfg, const std::string& section);
+};
+
+struct PipelineResult {
+  std::string report_path;
+  /// The main success table (Markdown) printed at the end.
+  std::string summary_markdown;
+  double wall_seconds = 0.0;
+};
+
+/// Runs (or resumes) every phase of `plan`. Throws mvam::Error on bad input; a phase that fails is recorded as
+/// "failed" in phases.json before the error propagates.
+PipelineResult run_pipeline(const core::Config& cfg, const PipelinePlan& plan);
+
+}  // namespace mvam::eval

@@ -1,0 +1,101 @@
+// Closed-loop rollouts on real membench tasks and the end-to-end pipeline on the tiny preset.
+#include <filesystem>
+
+#include <torch/torch.h>
+
+#include "memoryvam/core/config.h"
+#include "memoryvam/core/error.h"
+#include "memoryvam/eval/pipeline.h"
+#include "memoryvam/eval/report.h"
+#include "memoryvam/eval/rollout.h"
+#include "memoryvam/policy/policy.h"
+#include "memoryvam/sim/task.h"
+#include "support/fixture.h"
+
+namespace {
+
+namespace fs = std::filesystem;
+using mvam::core::Config;
+
+mvam::policy::Policy tiny_policy(const std::string& task) {
+  return mvam::policy::Policy::from_config(Config::load_preset("tiny"), {mvam::sim::find_task(task).instruction});
+}
+
+TEST(Rollout, PolicyDrivesATaskInLockstep) {
+  auto policy = tiny_policy("bowl_plate");
+  mvam::eval::RolloutOptions o;
+  o.episodes = 3;
+  o.num_envs = 2;  // two lockstep batches: 2 + 1
+  o.max_steps = 12;
+  std::vector<at::Tensor> frames;
+  const auto r = mvam::eval::run_rollouts(policy, "bowl_plate", o, &frames);
+  ASSERT_EQ(r.size(), 3u);
+  ASSERT_EQ(frames.size(), 3u);
+  for (size_t i = 0; i < r.size(); ++i) {
+    EXPECT_EQ(r[i].seed, o.seed_base + static_cast<int64_t>(i));
+    EXPECT_EQ(r[i].task, "bowl_plate");
+    EXPECT_GT(r[i].steps, 0);
+    EXPECT_LE(r[i].steps, 12);
+    EXPECT_EQ(frames[i].size(0), r[i].steps + 1);  // the reset frame plus one per executed action
+    EXPECT_EQ(frames[i].size(3), 3);
+    EXPECT_NO_THROW(r[i].validate());
+  }
+}
+
+TEST(Rollout, GateStopsTheEpisode) {
+  auto policy = tiny_policy("bowl_plate");
+  ASSERT_TRUE(policy.model()->cue_gate);
+  {
+    // A gate biased to q ≈ 1 must end every episode at its first decision, before any action.
+    torch::NoGradGuard g;
+    policy.model()->cue_gate->fc2->bias.fill_(50.0);
+  }
+  mvam::eval::RolloutOptions o;
+  o.episodes = 2;
+  o.max_steps = 30;
+  const auto r = mvam::eval::run_rollouts(policy, "bowl_plate", o);
+  for (const auto& e : r) {
+    EXPECT_EQ(e.end_reason, mvam::eval::EndReason::kGate);
+    EXPECT_EQ(e.steps, 0);
+    EXPECT_FALSE(e.success);
+  }
+}
+
+TEST(Pipeline, PlanRejectsUnknownNames) {
+  Config c = Config::load_preset("tiny");
+  c.set("demo.tasks=[\"bowl_x9\"]");
+  EXPECT_THROW(mvam::eval::PipelinePlan::from(c, "demo"), mvam::Error);
+  Config v = Config::load_preset("tiny");
+  v.set("demo.variants=[\"everything\"]");
+  EXPECT_THROW(mvam::eval::PipelinePlan::from(v, "demo"), mvam::Error);
+  EXPECT_THROW(mvam::eval::PipelinePlan::from(Config::load_preset("tiny"), "party"), mvam::Error);
+  const auto p = mvam::eval::PipelinePlan::from(Config::load_preset("tiny"), "demo");
+  EXPECT_EQ(p.tasks, std::vector<std::string>{"bowl_plate"});
+  EXPECT_EQ(p.variants, (std::vector<std::string>{"none", "full"}));
+}
+
+TEST(PipelineSlow, DemoRunsEndToEndAndResumes) {
+  mvam::test::TempDir dir;
+  const Config cfg = Config::load_preset("tiny");
+  auto plan = mvam::eval::PipelinePlan::from(cfg, "demo");
+  plan.out_dir = dir.path();
+  const auto r = mvam::eval::run_pipeline(cfg, plan);
+  EXPECT_TRUE(fs::exists(r.report_path));
+  EXPECT_NE(r.summary_markdown.find("bowl_plate"), std::string::npos);
+  for (const char* v : {"none", "full"}) {
+    const auto eps = mvam::eval::read_episodes(dir.path() + "/eval/unet_" + std::string(v) + "/bowl_plate.json");
+    EXPECT_EQ(eps.size(), 2u) << v;
+  }
+  const auto phases = mvam::eval::read_phases(dir.path() + "/report");
+  ASSERT_FALSE(phases.empty());
+  for (const auto& p : phases) EXPECT_EQ(p.status, "done") << p.name;
+
+  // A second run finds every phase done and only rewrites the report.
+  const auto again = mvam::eval::run_pipeline(cfg, plan);
+  const auto phases2 = mvam::eval::read_phases(dir.path() + "/report");
+  ASSERT_EQ(phases2.size(), phases.size());
+  for (size_t i = 0; i < phases.size(); ++i) EXPECT_EQ(phases2[i].wall_s, phases[i].wall_s) << phases[i].name;
+  EXPECT_LT(again.wall_seconds, r.wall_seconds);
+}
+
+}  // namespace

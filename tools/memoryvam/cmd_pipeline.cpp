@@ -1,0 +1,57 @@
+// memoryvam demo / reproduce: the paper's experiments end to end (eval/pipeline.h); demo is the README's main job.
+#include <cstdio>
+
+#include <fmt/format.h>
+
+#include "commands.h"
+#include "memoryvam/eval/pipeline.h"
+#include "memoryvam/eval/report.h"
+
+namespace mvam::cli {
+
+namespace {
+
+struct PipelineArgs {
+  PresetOptions preset;
+  std::vector<std::string> tasks;
+  std::string out;
+};
+
+void add_pipeline_command(CLI::App& app, const std::string& name, const std::string& help) {
+  auto args = std::make_shared<PipelineArgs>();
+  auto* cmd = app.add_subcommand(name, help);
+  args->preset.add_to(cmd);
+  cmd->add_option("--tasks", args->tasks, "tasks to run (default: the preset's [" + name + "] tasks)");
+  cmd->add_option("--out", args->out, "run folder (default: the preset's [" + name + "] out_dir); rerun to resume");
+  cmd->callback([args, name] {
+    core::Config cfg = args->preset.resolve();
+    eval::PipelinePlan plan = eval::PipelinePlan::from(cfg, name);
+    if (!args->out.empty()) plan.out_dir = args->out;
+    if (!args->tasks.empty()) {
+      cfg.set(name + ".tasks=[" + [&] {
+        std::string s;
+        for (const auto& t : args->tasks) s += (s.empty() ? "\"" : ", \"") + t + "\"";
+        return s;
+      }() + "]", /*allow_new=*/true);
+      plan = eval::PipelinePlan::from(cfg, name);
+      if (!args->out.empty()) plan.out_dir = args->out;
+    }
+    const auto r = eval::run_pipeline(cfg, plan);
+    fmt::print("\n{}\n", r.summary_markdown);
+    fmt::print("{} finished in {}; report: {}\n", name, eval::format_duration(r.wall_seconds), r.report_path);
+  });
+}
+
+}  // namespace
+
+void add_demo_command(CLI::App& app) {
+  add_pipeline_command(app, "demo",
+                       "short reproduce: 3 tasks (counting, place-and-return, shell game), full model vs no memory");
+}
+
+void add_reproduce_command(CLI::App& app) {
+  add_pipeline_command(app, "reproduce",
+                       "collect, train (autoencoder, Stage 1, Stage 2 for every variant and backbone), evaluate, report");
+}
+
+}  // namespace mvam::cli
