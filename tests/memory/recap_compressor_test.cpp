@@ -1,0 +1,185 @@
+// RecapCompressor and StreamingRecap: shapes, mask semantics, order sensitivity, gradients, streaming = batch.
+#include <gtest/gtest.h>
+
+#include <torch/torch.h>
+
+#include "memoryvam/core/error.h"
+#include "memoryvam/memory/cue_gate.h"
+#include "memoryvam/memory/recap_compressor.h"
+#include "memoryvam/memory/recon_decoder.h"
+#include "memory_test_util.h"
+
+namespace mvam::memory {
+namespace {
+
+using test::max_diff;
+using test::small_recap;
+
+HistoryBatch random_batch(int64_t B, int64_t T, int64_t P, int64_t D, std::vector<int64_t> lengths) {
+  std::vector<at::Tensor> h;
+  for (int64_t n : lengths) h.push_back(torch::randn({n, P, D}));
+  return pad_histories(h, T, OverflowPolicy::kKeepFirstRecent);
+}
+
+TEST(RecapCompressor, Shapes) {
+  torch::manual_seed(0);
+  RecapCompressor recap(small_recap(/*tokens_per_frame=*/3));
+  const auto batch = random_batch(2, 5, 3, 16, {5, 2});
+  const auto out = recap(batch);
+  EXPECT_EQ(out.tokens.sizes(), (std::vector<int64_t>{2, 4, 32}));
+  EXPECT_EQ(out.mask.sizes(), (std::vector<int64_t>{2, 4}));
+  EXPECT_TRUE(out.mask.all().item<bool>());
+  // [B, T, D] is accepted when P = 1; a wrong width is rejected with a named error.
+  RecapCompressor one(small_recap());
+  HistoryBatch flat = random_batch(2, 4, 1, 16, {4, 4});
+  flat.embeddings = flat.embeddings.squeeze(2);
+  EXPECT_EQ(one(flat).tokens.sizes(), (std::vector<int64_t>{2, 4, 32}));
+  flat.embeddings = torch::randn({2, 4, 15});
+  EXPECT_THROW(one(flat), Error);
+}
+
+TEST(RecapCompressor, EmptyHistoryGivesFalseMask) {
+  torch::manual_seed(0);
+  RecapCompressor recap(small_recap());
+  const auto out = recap(random_batch(2, 3, 1, 16, {0, 3}));
+  EXPECT_FALSE(out.mask[0].any().item<bool>());
+  EXPECT_TRUE(out.mask[1].all().item<bool>());
+  EXPECT_TRUE(torch::isfinite(out.tokens).all().item<bool>());
+  const auto none = RecapOutput::none(3, 4, 32);
+  EXPECT_EQ(none.tokens.sizes(), (std::vector<int64_t>{3, 4, 32}));
+  EXPECT_FALSE(none.mask.any().item<bool>());
+}
+
+TEST(RecapCompressor, PaddedEntriesNeverInfluenceG) {
+  torch::manual_seed(1);
+  RecapCompressor recap(small_recap(2));
+  auto batch = random_batch(2, 6, 2, 16, {6, 3});
+  const auto g0 = recap(batch).tokens;
+  // Garbage (even NaN) and other frame indices in the padding change nothing.
+  HistoryBatch changed = batch;
+  changed.embeddings = batch.embeddings.clone();
+  changed.embeddings[1].narrow(0, 3, 3).fill_(1e4);
+  changed.embeddings[1][5][1][0] = std::numeric_limits<float>::quiet_NaN();
+  changed.frame_index = batch.frame_index.clone();
+  changed.frame_index[1].narrow(0, 3, 3).fill_(42);
+  const auto g1 = recap(changed).tokens;
+  EXPECT_EQ(max_diff(g0, g1), 0.0);
+  // A padded batch equals the same rows without padding.
+  HistoryBatch row1{batch.embeddings.narrow(0, 1, 1).narrow(1, 0, 3), batch.mask.narrow(0, 1, 1).narrow(1, 0, 3),
+                    batch.frame_index.narrow(0, 1, 1).narrow(1, 0, 3)};
+  EXPECT_LT(max_diff(recap(row1).tokens[0], g0[1]), 1e-5);
+  // Changing one valid entry changes G of its row only.
+  HistoryBatch valid = batch;
+  valid.embeddings = batch.embeddings.clone();
+  valid.embeddings[1][2] += 0.5;
+  const auto g2 = recap(valid).tokens;
+  EXPECT_GT(max_diff(g2[1], g0[1]), 1e-4);
+  EXPECT_EQ(max_diff(g2[0], g0[0]), 0.0);
+}
+
+TEST(RecapCompressor, OrderSensitivityComesFromTemporalEncoding) {
+  torch::manual_seed(2);
+  RecapCompressor recap(small_recap());
+  const auto batch = random_batch(1, 8, 1, 16, {8});
+  HistoryBatch reversed = batch;
+  reversed.embeddings = batch.embeddings.flip({1});
+  // Same frames in another order: G changes.
+  EXPECT_GT(max_diff(recap(batch).tokens, recap(reversed).tokens), 1e-3);
+  // With every frame at the same temporal position the resampler is permutation invariant.
+  HistoryBatch same = batch, same_rev = reversed;
+  same.frame_index = torch::zeros_like(batch.frame_index);
+  same_rev.frame_index = same.frame_index;
+  EXPECT_LT(max_diff(recap(same).tokens, recap(same_rev).tokens), 1e-5);
+  // The shuffled-memory control changes G too, and leaves the empty/valid masks alone.
+  auto opts = small_recap();
+  RecapCompressor shuffled(opts.shuffle_history(true));
+  torch::NoGradGuard ng;
+  for (size_t i = 0; i < recap->parameters().size(); ++i) shuffled->parameters()[i].copy_(recap->parameters()[i]);
+  torch::manual_seed(5);
+  EXPECT_GT(max_diff(shuffled(batch).tokens, recap(batch).tokens), 1e-3);
+}
+
+TEST(RecapCompressor, LearnedTemporalEncoding) {
+  torch::manual_seed(3);
+  RecapCompressor recap(small_recap().temporal_pe("learned").t_hist(10));
+  EXPECT_EQ(recap->temporal_pe.sizes(), (std::vector<int64_t>{10, 32}));
+  auto batch = random_batch(1, 4, 1, 16, {4});
+  EXPECT_EQ(recap(batch).tokens.sizes(), (std::vector<int64_t>{1, 4, 32}));
+  batch.frame_index[0][3] = 10;
+  EXPECT_THROW(recap(batch), Error);
+}
+
+TEST(RecapCompressor, GradientReachesEveryParameter) {
+  torch::manual_seed(4);
+  const auto ro = small_recap(2);
+  RecapCompressor recap(ro);
+  ReconDecoder recon(ReconOptions().d_clip(16).dim(32).num_heads(2).head_dim(8).ffn_mult(2));
+  CueGate gate(CueGateOptions().d_vis(8).d_mem(32).d_lang(6).d_gate(8));
+  const auto batch = random_batch(2, 5, 2, 16, {5, 3});
+  const auto out = recap(batch);
+  const auto tg = recon_targets(batch.embeddings, batch.mask);
+  const auto pred = recon(out.tokens, tg.x_prev, out.mask);
+  const auto vis = torch::randn({2, 8}, torch::requires_grad());
+  const auto q = gate(vis, out.tokens, torch::randn({2, 6}), out.mask);
+  const auto loss = recon_loss(pred, tg.delta, tg.mask) + cue_gate_loss(q.logits, torch::tensor({1.0f, 0.0f}), 5.0);
+  loss.backward();
+  for (auto* m : std::vector<torch::nn::Module*>{recap.get(), recon.get(), gate.get()})
+    for (const auto& p : m->named_parameters()) {
+      ASSERT_TRUE(p.value().grad().defined()) << m->name() << " " << p.key();
+      EXPECT_GT(p.value().grad().abs().sum().item<double>(), 0.0) << m->name() << " " << p.key();
+    }
+  // The gate's visual input is detached: no gradient flows back to the backbone features.
+  EXPECT_FALSE(vis.grad().defined());
+}
+
+// Streaming appends, compared with the batch computation on the same kept frames.
+void check_streaming(int64_t P, int64_t t_hist, int64_t steps, std::vector<int64_t> check_at) {
+  torch::manual_seed(10 + P);
+  RecapCompressor recap(small_recap(P));
+  recap->eval();
+  StreamingRecap stream(recap, t_hist);
+  HistoryCache cache(HistoryOptions().d_clip(16).tokens_per_frame(P).t_hist(t_hist));
+  const int64_t B = 2;
+  std::vector<HistoryCache> caches(B, cache);
+  for (int64_t t = 0; t < steps; ++t) {
+    const auto x = torch::randn({B, P, 16});
+    stream.append(P == 1 ? x.squeeze(1) : x);
+    for (int64_t b = 0; b < B; ++b) caches[b].push(x[b]);
+    if (std::find(check_at.begin(), check_at.end(), t + 1) == check_at.end()) continue;
+    const auto s = stream.memory();
+    torch::NoGradGuard ng;
+    const auto full = recap(HistoryCache::padded_batch({&caches[0], &caches[1]}));
+    const double diff = max_diff(s.tokens, full.tokens);
+    EXPECT_LT(diff, 1e-5) << "P=" << P << " length " << t + 1;
+    EXPECT_TRUE(s.mask.all().item<bool>());
+    EXPECT_EQ(stream.size(), std::min(t + 1, t_hist));
+    // The streaming history is the cache's kept frames.
+    EXPECT_TRUE(torch::equal(stream.history().frame_index[0], torch::tensor(caches[0].frame_indices(), torch::kLong)));
+  }
+}
+
+TEST(StreamingRecap, EqualsBatchAtSeveralLengths) { check_streaming(1, 64, 40, {1, 2, 7, 23, 40}); }
+TEST(StreamingRecap, EqualsBatchWithSeveralTokensPerFrame) { check_streaming(3, 64, 12, {1, 5, 12}); }
+TEST(StreamingRecap, EqualsBatchPastTheCap) { check_streaming(1, 6, 20, {5, 6, 7, 11, 12, 20}); }
+
+TEST(StreamingRecap, ResetAndEmpty) {
+  torch::manual_seed(6);
+  RecapCompressor recap(small_recap());
+  StreamingRecap stream(recap, 8);
+  EXPECT_FALSE(stream.memory().mask.any().item<bool>());
+  stream.append(torch::randn({3, 16}));
+  EXPECT_EQ(stream.memory().tokens.sizes(), (std::vector<int64_t>{3, 4, 32}));
+  EXPECT_THROW(stream.append(torch::randn({2, 16})), Error);
+  stream.reset();
+  EXPECT_EQ(stream.frames_seen(), 0);
+  stream.append(torch::randn({2, 16}));
+  EXPECT_EQ(stream.size(), 1);
+  // Uniform overflow cannot be streamed past the cap.
+  StreamingRecap uniform(recap, 2, OverflowPolicy::kUniform);
+  uniform.append(torch::randn({1, 16}));
+  uniform.append(torch::randn({1, 16}));
+  EXPECT_THROW(uniform.append(torch::randn({1, 16})), Error);
+}
+
+}  // namespace
+}  // namespace mvam::memory
