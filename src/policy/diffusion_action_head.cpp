@@ -138,7 +138,7 @@ EncodedContext DiffusionActionHeadImpl::encode(const ActionCondition& cond) {
   masks.push_back(torch::ones({B, 1}, bool_opts));
   // Proprio token.
   if (options.proprio_dim() > 0) {
-    check_shape(cond.proprio, {B, options.proprio_dim()}, "action head proprio [B, P]");
+    check_shape(cond.proprio, {B, options.proprio_dim()}, "action head proprio [B, D_prop]");
     tokens.push_back((proprio_proj(cond.proprio) + type_embedding[1]).unsqueeze(1));
     masks.push_back(torch::ones({B, 1}, bool_opts));
   }

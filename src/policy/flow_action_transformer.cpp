@@ -101,7 +101,7 @@ FlowActionTransformerImpl::LayerContexts FlowActionTransformerImpl::prepare(cons
   }
   ctx.static_cond = lang_proj(cond.language);
   if (options.proprio_dim() > 0) {
-    check_shape(cond.proprio, {B, options.proprio_dim()}, "flow action transformer proprio [B, P]");
+    check_shape(cond.proprio, {B, options.proprio_dim()}, "flow action transformer proprio [B, D_prop]");
     ctx.static_cond = ctx.static_cond + proprio_proj(cond.proprio);
   }
   return ctx;

@@ -84,9 +84,9 @@ ProcessedBatch PolicyProcessor::preprocess(const std::vector<PolicyObservation>&
     if (o.agentview_rgb.scalar_type() != torch::kByte)
       throw Error(env + "agentview_rgb: expected dtype uint8, got " + std::string(c10::toString(o.agentview_rgb.scalar_type())));
     images.push_back(o.agentview_rgb.to(torch::kCPU));
-    // Proprio: [P] floating point, finite.
+    // Proprio: [D_prop] floating point, finite.
     if (P > 0) {
-      check_shape(o.proprio, {P}, env + "proprio [P]");
+      check_shape(o.proprio, {P}, env + "proprio [D_prop]");
       if (!o.proprio.is_floating_point())
         throw Error(env + "proprio: expected a float tensor, got " + std::string(c10::toString(o.proprio.scalar_type())));
       check_finite(o.proprio, env + "proprio");

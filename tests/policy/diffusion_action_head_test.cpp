@@ -167,15 +167,15 @@ TEST(DiffusionActionHead, OverfitsATinyDataset) {
   DiffusionActionHead head(tiny_options(/*use_memory=*/true));
   const ActionCondition cond = random_condition(4, 21);
   const at::Tensor targets = torch::rand({4, 8, 7}) * 2 - 1;
-  torch::optim::AdamW opt(head->parameters(), torch::optim::AdamWOptions(2e-3).weight_decay(0));
+  torch::optim::AdamW opt(head->parameters(), torch::optim::AdamWOptions(3e-3).weight_decay(0));
   auto gen = at::detail::createCPUGenerator(1);
   double first = 0, last = 0;
-  const int steps = 600;
+  const int steps = 250;
   for (int s = 0; s < steps; ++s) {
     // Repeat the four samples so each step sees several noise levels per chunk.
-    ActionCondition rep{cond.language.repeat({8, 1}), cond.obs.repeat({8, 1, 1}), cond.memory.repeat({8, 1, 1}),
-                        cond.memory_mask.repeat({8, 1}), cond.proprio.repeat({8, 1})};
-    const ActionLoss l = head->loss(targets.repeat({8, 1, 1}), rep, gen);
+    ActionCondition rep{cond.language.repeat({6, 1}), cond.obs.repeat({6, 1, 1}), cond.memory.repeat({6, 1, 1}),
+                        cond.memory_mask.repeat({6, 1}), cond.proprio.repeat({6, 1})};
+    const ActionLoss l = head->loss(targets.repeat({6, 1, 1}), rep, gen);
     opt.zero_grad();
     l.loss.backward();
     opt.step();

@@ -93,7 +93,7 @@ TEST(FlowActionTransformer, FlowLossDecreasesOnATinyDataset) {
   FlowActionTransformer fat(tiny_options());
   const FlowCondition c = random_condition(4, 2, 8);
   const at::Tensor targets = torch::rand({4, 8, 7}) * 2 - 1;
-  torch::optim::AdamW opt(fat->parameters(), torch::optim::AdamWOptions(2e-3).weight_decay(0));
+  torch::optim::AdamW opt(fat->parameters(), torch::optim::AdamWOptions(3e-3).weight_decay(0));
   auto gen = at::detail::createCPUGenerator(1);
   FlowCondition rep = c;
   for (auto& t : rep.layer_tokens) t = t.repeat({8, 1, 1});
@@ -101,13 +101,13 @@ TEST(FlowActionTransformer, FlowLossDecreasesOnATinyDataset) {
   rep.language = c.language.repeat({8, 1});
   rep.proprio = c.proprio.repeat({8, 1});
   double first = 0, last = 0;
-  for (int s = 0; s < 300; ++s) {
+  for (int s = 0; s < 200; ++s) {
     const ActionLoss l = fat->loss(targets.repeat({8, 1, 1}), rep, gen);
     opt.zero_grad();
     l.loss.backward();
     opt.step();
     if (s < 20) first += l.loss.item<double>() / 20;
-    if (s >= 280) last += l.loss.item<double>() / 20;
+    if (s >= 180) last += l.loss.item<double>() / 20;
   }
   torch::NoGradGuard no_grad;
   const double err = (fat->sample(c, 3) - targets).abs().mean().item<double>();

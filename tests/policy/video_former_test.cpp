@@ -39,7 +39,7 @@ TEST(VideoFormer, EveryFrameInfluencesEveryOutputThroughTemporalAttention) {
   torch::NoGradGuard no_grad;
   const at::Tensor x = torch::randn({1, 3, 6, 12});
   at::Tensor y = x.clone();
-  y[0][2] += 1.0;  // change only the last frame's tokens
+  y[0][2] = torch::randn({6, 12});  // change only the last frame's tokens (a constant shift would be normalised away)
   const at::Tensor a = vf(x).view({1, 3, 3, 16}), b = vf(y).view({1, 3, 3, 16});
   // Frame 0's latents see frame 2 only via temporal attention: they must change, but less than frame 2's own.
   const double d0 = test::max_abs_diff(a.select(1, 0), b.select(1, 0));

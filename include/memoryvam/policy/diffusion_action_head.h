@@ -41,7 +41,7 @@ struct ActionCondition {
   at::Tensor memory;
   /// [B, K] bool, true = valid memory token; undefined = all valid.
   at::Tensor memory_mask;
-  /// [B, P] normalised proprioception (read only when proprio_dim > 0).
+  /// [B, D_prop] normalised proprioception (read only when proprio_dim > 0).
   at::Tensor proprio;
 };
 
@@ -67,7 +67,7 @@ struct DiffusionActionHeadOptions {
   TORCH_ARG(int64_t, mem_dim) = 384;
   /// Width of the pooled language embedding.
   TORCH_ARG(int64_t, lang_dim) = 1024;
-  /// Width P of the proprio vector; 0 = no proprio token.
+  /// Width D_prop of the proprio vector; 0 = no proprio token.
   TORCH_ARG(int64_t, proprio_dim) = 0;
   /// Largest N_den (rows of the learned position table of the observation tokens).
   TORCH_ARG(int64_t, max_obs_tokens) = 224;

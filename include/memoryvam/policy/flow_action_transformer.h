@@ -38,7 +38,7 @@ struct FlowCondition {
   at::Tensor memory, memory_mask;
   /// ℓ [B, d_lang].
   at::Tensor language;
-  /// [B, P] normalised proprio (read only when proprio_dim > 0).
+  /// [B, D_prop] normalised proprio (read only when proprio_dim > 0).
   at::Tensor proprio;
 };
 

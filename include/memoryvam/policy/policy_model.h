@@ -47,7 +47,7 @@ struct PolicyBatch {
   backbone::TextEncoding text;
   /// G [B, K, d] and its mask [B, K] (RecapOutput::none for the "none" variant).
   memory::RecapOutput memory;
-  /// proprio [B, P] normalised (undefined when policy.proprio_dim = 0).
+  /// proprio [B, D_prop] normalised (undefined when policy.proprio_dim = 0).
   at::Tensor proprio;
 };
 
@@ -57,7 +57,7 @@ class NormalizerImpl : public torch::nn::Cloneable<NormalizerImpl> {
   NormalizerImpl(int64_t action_dim, int64_t proprio_dim);
   void reset() override;
   int64_t action_dim, proprio_dim;
-  at::Tensor action_mean, action_std, proprio_mean, proprio_std;  ///< [7], [7], [P], [P]
+  at::Tensor action_mean, action_std, proprio_mean, proprio_std;  ///< [7], [7], [D_prop], [D_prop]
 };
 TORCH_MODULE(Normalizer);
 

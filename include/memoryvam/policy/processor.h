@@ -24,7 +24,7 @@ namespace mvam::policy {
 struct PolicyObservation {
   /// agentview_rgb [H, W, 3] uint8, upright (row 0 = top).
   at::Tensor agentview_rgb;
-  /// proprio [P] float: [ee_pos(3), ee_ori(3), gripper_states(2)] in the dataset's units (may be undefined
+  /// proprio [D_prop] float: [ee_pos(3), ee_ori(3), gripper_states(2)] in the dataset's units (may be undefined
   /// when the policy has proprio_dim = 0).
   at::Tensor proprio;
 };
@@ -49,7 +49,7 @@ struct ProcessorOptions {
   /// Expected camera image size (H, W).
   TORCH_ARG(int64_t, image_height) = 64;
   TORCH_ARG(int64_t, image_width) = 64;
-  /// P; 0 = the policy uses no proprio (observation.proprio is ignored).
+  /// D_prop; 0 = the policy uses no proprio (observation.proprio is ignored).
   TORCH_ARG(int64_t, proprio_dim) = 8;
   TORCH_ARG(int64_t, action_dim) = 7;
 };
@@ -58,7 +58,7 @@ struct ProcessorOptions {
 struct ProcessedBatch {
   /// images [B, 3, H, W] float in [−1, 1] (backbone::frames_to_model convention).
   at::Tensor images;
-  /// proprio [B, P] float, normalised (undefined when proprio_dim = 0).
+  /// proprio [B, D_prop] float, normalised (undefined when proprio_dim = 0).
   at::Tensor proprio;
   /// instruction_ids [B] int64: index into the vocabulary.
   at::Tensor instruction_ids;
@@ -83,7 +83,7 @@ class PolicyProcessor {
 
   /// Tensors to store in a checkpoint: "action_mean", "action_std", "proprio_mean", "proprio_std".
   std::map<std::string, at::Tensor> state() const;
-  /// JSON text {"instructions": [...], "image_height": H, "image_width": W, "proprio_dim": P, "action_dim": A}.
+  /// JSON text {"instructions": [...], "image_height": H, "image_width": W, "proprio_dim": D_prop, "action_dim": A}.
   std::string metadata_json() const;
   /// Inverse of state() + metadata_json(); throws mvam::Error for missing keys or mismatched widths.
   static PolicyProcessor from_state(const std::map<std::string, at::Tensor>& state, const std::string& json);
