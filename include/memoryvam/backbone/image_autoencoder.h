@@ -9,11 +9,12 @@
 //   auto rec = ae->from_latents(z);            // [B, 3, 64, 64]
 //   auto l = ae->loss(frames);                 // {loss, recon, kl}
 //
-// Weights: encoder.conv_in [c0, 3, 3, 3]; encoder.down.<i>.res.<j> (ResBlock), encoder.down.<i>.downsample
-// [c_i, c_i, 3, 3] stride 2 (all but the last level); encoder.mid (ResBlock); encoder.norm_out; encoder.conv_out
-// [2·C, c_last, 3, 3] (mean and logvar channels). decoder mirrors it: decoder.conv_in [c_last, C, 3, 3],
-// decoder.mid, decoder.up.<i>.res.<j>, decoder.up.<i>.upsample (nearest ×2 + conv3×3), decoder.norm_out,
-// decoder.conv_out [3, c0, 3, 3]. Buffer latent_scale [] (set by calibrate_latent_scale).
+// Weights: encoder_conv_in [c0, 3, 3, 3]; encoder_down.<i>.<j> (level i: num_res_blocks ResBlocks, then a
+// stride-2 conv [c_i, c_i, 3, 3] on all but the last level); encoder_mid (ResBlock); encoder_norm_out;
+// encoder_conv_out [2·C, c_last, 3, 3] (mean and logvar channels). The decoder mirrors it: decoder_conv_in
+// [c_last, C, 3, 3], decoder_mid, decoder_up.<k>.<j> (coarsest level first; nearest ×2 then a conv3×3 on all
+// but the finest), decoder_norm_out, decoder_conv_out [3, c0, 3, 3]. Buffer latent_scale [] (1 until
+// calibrate_latent_scale runs).
 #include <vector>
 
 #include <torch/nn/cloneable.h>
@@ -45,6 +46,8 @@ struct ImageAutoencoderOptions {
   TORCH_ARG(double, kl_weight) = 1e-6;
   /// Std the scaled latents get after calibrate_latent_scale (match the backbone's σ_data for EDM).
   TORCH_ARG(double, latent_std) = 0.5;
+
+ public:  // TORCH_ARG leaves the access at private
   /// Reads [autoencoder]: latent_channels, image_size, base_channels, channel_mult, num_res_blocks,
   /// kl_weight, latent_std; validates.
   static ImageAutoencoderOptions from(const core::Config& cfg);

@@ -141,10 +141,10 @@ class VideoBackbone {
 std::shared_ptr<VideoBackbone> make_video_backbone(const core::Config& cfg,
                                                    std::optional<bool> with_memory = std::nullopt);
 
-/// Parameter counts of the frozen encoders and both backbones as the preset configures them, computed
-/// analytically (the paper preset is too large to build just to count it): "backbone.autoencoder",
-/// "backbone.unet", "backbone.unet.memory", "backbone.dit", "backbone.dit.memory". Tests check them against
-/// built tiny/small models.
+/// Parameter counts of the autoencoder and both backbones as the preset configures them, computed analytically
+/// (the paper preset is too large to build just to count it): "backbone.autoencoder", "backbone.unet" (without
+/// Pathway 1 weights), "backbone.unet.memory" (the per-layer memory K/V), "backbone.dit", "backbone.dit.memory"
+/// (mem_proj). The frame and text encoders have no trainable parameters. Tests check them against built models.
 std::vector<std::pair<std::string, int64_t>> parameter_counts(const core::Config& cfg);
 
 }  // namespace mvam::backbone
