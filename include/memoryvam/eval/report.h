@@ -1,0 +1,42 @@
+#pragma once
+// The report folder of a reproduce/demo run, and the report.md assembled from it (JSON in, Markdown out).
+//
+// Folder layout (everything optional except the folder itself):
+//   <dir>/report_meta.json   {"title": ..., "command": ..., "machine": ..., "notes": [...]}
+//   <dir>/phases.json        [{"name": "collect", "wall_s": 312.5, "status": "done", "note": "..."}, ...]
+//   <dir>/tables/<stem>.json  Table JSON written by write_table (the .md/.csv beside it are linked)
+//   <dir>/plots/<name>.png    linked as images
+//   <dir>/configs/<name>.toml resolved configs, linked and inlined
+//
+//   mvam::eval::record_phase(dir, {"stage1_full_unet", 1234.5, "done"});   // upserts by name, atomic
+//   mvam::eval::write_report(dir);                                         // <dir>/report.md, atomic
+//
+// Sections follow that order; tables, plots and configs are sorted by file name (prefix them "01_", "02_" to order).
+#include <string>
+#include <vector>
+
+namespace mvam::eval {
+
+struct PhaseTiming {
+  std::string name;
+  double wall_s = 0.0;
+  /// "done", "running", "skipped" (resumed from an earlier run), "failed", ...
+  std::string status = "done";
+  std::string note;
+};
+
+/// Reads <dir>/phases.json (empty when the file does not exist).
+std::vector<PhaseTiming> read_phases(const std::string& dir);
+/// Replaces the phase with the same name, or appends it; rewrites phases.json atomically.
+void record_phase(const std::string& dir, const PhaseTiming& phase);
+
+/// The Markdown text of the report for `dir`. Throws mvam::Error when the folder does not exist or a JSON file in it
+/// is malformed (naming the file).
+std::string render_report(const std::string& dir);
+/// Writes render_report(dir) to <dir>/report.md atomically and returns that path.
+std::string write_report(const std::string& dir);
+
+/// "1 h 02 min", "3 min 05 s", "12.3 s".
+std::string format_duration(double seconds);
+
+}  // namespace mvam::eval

@@ -1,0 +1,63 @@
+#pragma once
+// Stop ratio (paper Appendix D.1, Table 3c): does the robot stay still after the task is complete?
+//
+//   StopRatioOptions o;  o.control_hz(10);                    // membench's rate; windows are rescaled
+//   auto r = mvam::eval::stop_ratio(frames_thwc, t_star, o);   // frames [T, H, W, 3] uint8, t* = completion frame
+//   r.ratio < 1  // less motion after t* than before it
+//
+// Definition used here (our reading; the paper's exact formula was not available): frames are converted to
+// grayscale (BT.601 luma, [0, 1]) and area-resized to 64×64; the motion of step t is m_t = mean |g_t − g_{t−1}|.
+// The pre window holds the w_pre differences inside frames [t* − w_pre, t*], the post window the w_post differences
+// inside [t*, t* + w_post]; ratio = mean(post) / (mean(pre) + ε). Windows are clipped at the ends of the video and
+// the clipped sizes are reported. The paper's windows (w_pre = 48, w_post = 72) are at 20 Hz; at another control rate
+// they are scaled by control_hz / 20 and rounded (at least 1). A video that freezes at t* has ratio 0.
+#include <cstdint>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include <ATen/core/Tensor.h>
+#include <torch/arg.h>
+
+#include "memoryvam/eval/table.h"
+
+namespace mvam::eval {
+
+struct StopRatioOptions {
+  /// The control (and frame) rate of the video being measured.
+  TORCH_ARG(double, control_hz) = 20.0;
+  /// The rate the paper's windows are defined at.
+  TORCH_ARG(double, paper_hz) = 20.0;
+  TORCH_ARG(int64_t, w_pre) = 48;
+  TORCH_ARG(int64_t, w_post) = 72;
+  TORCH_ARG(double, eps) = 1e-8;
+  /// Side of the grayscale frames the differences are taken on.
+  TORCH_ARG(int64_t, size) = 64;
+};
+
+/// The windows in frames at options.control_hz: round(w · control_hz / paper_hz), at least 1.
+struct StopWindows {
+  int64_t pre = 0, post = 0;
+};
+StopWindows stop_windows(const StopRatioOptions& options);
+
+struct StopRatioResult {
+  double ratio = 0.0;
+  /// Mean frame difference in each window.
+  double motion_pre = 0.0, motion_post = 0.0;
+  /// Differences actually averaged (smaller than the windows when the video is clipped).
+  int64_t pre_count = 0, post_count = 0;
+};
+
+/// From RGB frames [T, H, W, 3] (values 0..255). Throws mvam::Error when t* is outside the video or either window
+/// holds no difference (t* = 0 or t* = T − 1).
+StopRatioResult stop_ratio(const at::Tensor& frames_thwc, int64_t t_star, const StopRatioOptions& options = {});
+/// From already preprocessed grayscale frames [T, S, S] (no conversion or resize).
+StopRatioResult stop_ratio_gray(const at::Tensor& gray_thw, int64_t t_star, const StopRatioOptions& options = {});
+
+/// Table 3c: one row per setting (e.g. "with memory", "no memory"): episodes, mean and median ratio, and the share of
+/// episodes with ratio < 1. A note records the control rate and the rescaled windows.
+Table stop_ratio_table(const std::vector<std::pair<std::string, std::vector<StopRatioResult>>>& settings,
+                       const StopRatioOptions& options);
+
+}  // namespace mvam::eval

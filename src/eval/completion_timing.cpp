@@ -1,0 +1,80 @@
+#include "memoryvam/eval/completion_timing.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <limits>
+
+#include "memoryvam/core/error.h"
+
+namespace mvam::eval {
+
+std::optional<int64_t> first_crossing(const std::vector<double>& trace, double threshold) {
+  for (size_t i = 0; i < trace.size(); ++i)
+    if (trace[i] >= threshold) return static_cast<int64_t>(i);
+  return std::nullopt;
+}
+
+TimingError completion_timing(const std::vector<double>& gate_trace, int64_t t_star, double threshold) {
+  if (t_star < 0) throw Error("completion timing: t* = " + std::to_string(t_star) + " (the episode never completed)");
+  TimingError e;
+  e.threshold = threshold;
+  e.fire_step = first_crossing(gate_trace, threshold);
+  if (e.fire_step) e.abs_error = std::llabs(*e.fire_step - t_star);
+  return e;
+}
+
+TimingSummary summarize_timing(const std::vector<EpisodeResult>& episodes, double threshold) {
+  TimingSummary s;
+  s.threshold = threshold;
+  std::vector<double> errors;
+  for (const auto& ep : episodes) {
+    if (ep.completion_step < 0 || ep.gate_trace.empty()) continue;
+    ++s.episodes;
+    const auto e = completion_timing(ep.gate_trace, ep.completion_step, threshold);
+    if (e.abs_error) errors.push_back(static_cast<double>(*e.abs_error));
+  }
+  s.fired = static_cast<int64_t>(errors.size());
+  if (errors.empty()) {
+    s.mean_abs_error = s.median_abs_error = std::numeric_limits<double>::quiet_NaN();
+    return s;
+  }
+  double sum = 0;
+  for (double x : errors) sum += x;
+  s.mean_abs_error = sum / errors.size();
+  std::sort(errors.begin(), errors.end());
+  const size_t n = errors.size();
+  s.median_abs_error = n % 2 ? errors[n / 2] : 0.5 * (errors[n / 2 - 1] + errors[n / 2]);
+  return s;
+}
+
+Table completion_timing_table(const std::vector<std::pair<std::string, std::vector<EpisodeResult>>>& settings,
+                              const std::vector<double>& thresholds) {
+  Table t;
+  t.title = "Table 3b: completion timing |Δ| (frames) between the gate firing and t*";
+  t.columns = {"setting", "completed episodes"};
+  for (double th : thresholds) {
+    char buf[64];
+    std::snprintf(buf, sizeof(buf), "%g", th);
+    t.columns.push_back(std::string("|Δ| @ q ≥ ") + buf);
+    t.columns.push_back(std::string("fired @ ") + buf + " (%)");
+  }
+  for (const auto& [label, eps] : settings) {
+    std::vector<Cell> row{Cell::text(label)};
+    bool first = true;
+    for (double th : thresholds) {
+      const auto s = summarize_timing(eps, th);
+      if (first) row.push_back(Cell::integer(s.episodes));
+      first = false;
+      row.push_back(s.fired ? Cell::number(s.mean_abs_error, 1) : Cell::missing());
+      row.push_back(s.episodes ? Cell::number(100.0 * s.fired / s.episodes, 1) : Cell::missing());
+    }
+    if (thresholds.empty()) row.push_back(Cell::integer(0));
+    t.rows.push_back(std::move(row));
+  }
+  t.notes.push_back("mean over completed episodes whose gate reached the threshold; — = none did");
+  return t;
+}
+
+}  // namespace mvam::eval

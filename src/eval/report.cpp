@@ -1,0 +1,172 @@
+#include "memoryvam/eval/report.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+
+#include "memoryvam/core/atomic_file.h"
+#include "memoryvam/core/error.h"
+#include "memoryvam/eval/table.h"
+
+namespace mvam::eval {
+
+namespace fs = std::filesystem;
+using nlohmann::ordered_json;
+
+std::string format_duration(double s) {
+  char buf[64];
+  if (!std::isfinite(s) || s < 0) return "?";
+  if (s < 60) {
+    std::snprintf(buf, sizeof(buf), "%.1f s", s);
+  } else if (s < 3600) {
+    const long t = std::lround(s);
+    std::snprintf(buf, sizeof(buf), "%ld min %02ld s", t / 60, t % 60);
+  } else {
+    const long m = std::lround(s / 60);
+    std::snprintf(buf, sizeof(buf), "%ld h %02ld min", m / 60, m % 60);
+  }
+  return buf;
+}
+
+namespace {
+
+nlohmann::json parse_json_file(const std::string& path) {
+  try {
+    return nlohmann::json::parse(core::read_file(path));
+  } catch (const nlohmann::json::exception& e) {
+    throw Error(path + ": malformed JSON (" + std::string(e.what()) + ")");
+  }
+}
+
+// Files with one extension in a subfolder, sorted by name.
+std::vector<fs::path> files_in(const fs::path& dir, const std::string& ext) {
+  std::vector<fs::path> out;
+  if (!fs::is_directory(dir)) return out;
+  for (const auto& e : fs::directory_iterator(dir))
+    if (e.is_regular_file() && e.path().extension() == ext) out.push_back(e.path());
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+}  // namespace
+
+std::vector<PhaseTiming> read_phases(const std::string& dir) {
+  const std::string path = dir + "/phases.json";
+  std::vector<PhaseTiming> out;
+  if (!fs::exists(path)) return out;
+  const auto j = parse_json_file(path);
+  if (!j.is_array()) throw Error(path + ": expected a JSON array of phases");
+  try {
+    for (const auto& p : j) {
+      PhaseTiming t;
+      t.name = p.at("name").get<std::string>();
+      t.wall_s = p.at("wall_s").get<double>();
+      t.status = p.value("status", std::string("done"));
+      t.note = p.value("note", std::string());
+      out.push_back(std::move(t));
+    }
+  } catch (const nlohmann::json::exception& e) {
+    throw Error(path + ": bad phase record (" + std::string(e.what()) + ")");
+  }
+  return out;
+}
+
+void record_phase(const std::string& dir, const PhaseTiming& phase) {
+  if (phase.name.empty()) throw Error("record_phase: empty phase name");
+  auto phases = read_phases(dir);
+  auto it = std::find_if(phases.begin(), phases.end(), [&](const PhaseTiming& p) { return p.name == phase.name; });
+  if (it == phases.end()) phases.push_back(phase);
+  else *it = phase;
+  ordered_json arr = ordered_json::array();
+  for (const auto& p : phases) {
+    ordered_json j;
+    j["name"] = p.name;
+    j["wall_s"] = p.wall_s;
+    j["status"] = p.status;
+    if (!p.note.empty()) j["note"] = p.note;
+    arr.push_back(j);
+  }
+  core::write_file_atomic(dir + "/phases.json", arr.dump(2) + "\n");
+}
+
+std::string render_report(const std::string& dir) {
+  if (!fs::is_directory(dir)) throw Error(dir + ": report folder does not exist");
+  std::string md;
+
+  // Title, command, machine and free notes.
+  std::string title = "memoryvam report";
+  nlohmann::json meta;
+  if (fs::exists(dir + "/report_meta.json")) {
+    meta = parse_json_file(dir + "/report_meta.json");
+    if (!meta.is_object()) throw Error(dir + "/report_meta.json: expected a JSON object");
+    title = meta.value("title", title);
+  }
+  md += "# " + title + "\n\n";
+  if (meta.is_object()) {
+    if (meta.contains("command")) md += "Command: `" + meta["command"].get<std::string>() + "`  \n";
+    if (meta.contains("machine")) md += "Machine: " + meta["machine"].get<std::string>() + "  \n";
+    if (meta.contains("notes"))
+      for (const auto& n : meta["notes"]) md += n.get<std::string>() + "  \n";
+    md += "\n";
+  }
+
+  // Wall time of every phase, with the total.
+  const auto phases = read_phases(dir);
+  if (!phases.empty()) {
+    Table t;
+    t.title = "Wall time by phase";
+    t.columns = {"phase", "status", "wall time", "seconds", "note"};
+    double total = 0;
+    for (const auto& p : phases) {
+      t.rows.push_back({Cell::text(p.name), Cell::text(p.status), Cell::text(format_duration(p.wall_s)),
+                        Cell::number(p.wall_s, 1), Cell::text(p.note)});
+      total += p.wall_s;
+    }
+    t.rows.push_back({Cell::text("**total**"), Cell::text(""), Cell::text(format_duration(total)),
+                      Cell::number(total, 1), Cell::text("")});
+    md += "## Phases\n\n" + to_markdown(t) + "\n";
+  }
+
+  // Result tables, each with links to its CSV and JSON.
+  const auto tables = files_in(fs::path(dir) / "tables", ".json");
+  if (!tables.empty()) {
+    md += "## Tables\n\n";
+    for (const auto& p : tables) {
+      const Table t = read_table_json(p.string());
+      md += to_markdown(t);
+      const std::string stem = "tables/" + p.stem().string();
+      md += "\n[" + p.stem().string() + ".csv](" + stem + ".csv) · [" + p.stem().string() + ".json](" + stem +
+            ".json)\n\n";
+    }
+  }
+
+  // Plots as inline images.
+  const auto plots = files_in(fs::path(dir) / "plots", ".png");
+  if (!plots.empty()) {
+    md += "## Plots\n\n";
+    for (const auto& p : plots) md += "![" + p.stem().string() + "](plots/" + p.filename().string() + ")\n\n";
+  }
+
+  // Resolved configs, linked and inlined so the report stands alone.
+  const auto configs = files_in(fs::path(dir) / "configs", ".toml");
+  if (!configs.empty()) {
+    md += "## Resolved configs\n\n";
+    for (const auto& p : configs) {
+      md += "<details><summary>" + p.filename().string() + "</summary>\n\n[configs/" + p.filename().string() +
+            "](configs/" + p.filename().string() + ")\n\n```toml\n" + core::read_file(p.string());
+      if (md.back() != '\n') md += "\n";
+      md += "```\n\n</details>\n\n";
+    }
+  }
+  return md;
+}
+
+std::string write_report(const std::string& dir) {
+  const std::string path = dir + "/report.md";
+  core::write_file_atomic(path, render_report(dir));
+  return path;
+}
+
+}  // namespace mvam::eval

@@ -1,0 +1,62 @@
+#include "memoryvam/eval/completion_timing.h"
+
+#include <cmath>
+
+#include "memoryvam/core/error.h"
+#include "support/fixture.h"
+
+namespace mvam::eval {
+namespace {
+
+EpisodeResult with_trace(std::vector<double> q, int64_t t_star) {
+  EpisodeResult e;
+  e.task = "bowl_x3";
+  e.subgoals_total = 3;
+  e.gate_trace = std::move(q);
+  e.completion_step = t_star;
+  return e;
+}
+
+TEST(CompletionTiming, GateFiringExactlyAtCompletionHasZeroError) {
+  const std::vector<double> q{0.0, 0.1, 0.2, 0.95, 0.99};
+  const auto e5 = completion_timing(q, 3, 0.5);
+  ASSERT_TRUE(e5.abs_error);
+  EXPECT_EQ(*e5.fire_step, 3);
+  EXPECT_EQ(*e5.abs_error, 0);
+  EXPECT_EQ(*completion_timing(q, 3, 0.9).abs_error, 0);
+}
+
+TEST(CompletionTiming, EarlyLateAndNever) {
+  const std::vector<double> q{0.1, 0.6, 0.7, 0.8, 0.92};
+  EXPECT_EQ(*first_crossing(q, 0.5), 1);
+  EXPECT_EQ(*first_crossing(q, 0.6), 1);  // ≥ threshold
+  EXPECT_EQ(*completion_timing(q, 3, 0.5).abs_error, 2);  // 2 frames early
+  EXPECT_EQ(*completion_timing(q, 2, 0.9).abs_error, 2);  // 2 frames late
+  EXPECT_FALSE(completion_timing(q, 2, 0.95).abs_error);
+  EXPECT_THROW(completion_timing(q, -1, 0.5), Error);
+}
+
+TEST(CompletionTiming, SummaryAndTable3b) {
+  std::vector<EpisodeResult> with{with_trace({0.1, 0.6, 0.95}, 1), with_trace({0.1, 0.2, 0.6, 0.7}, 0),
+                                  with_trace({0.1, 0.1}, -1)};  // never completed: skipped
+  const auto s5 = summarize_timing(with, 0.5);
+  EXPECT_EQ(s5.episodes, 2);
+  EXPECT_EQ(s5.fired, 2);
+  EXPECT_DOUBLE_EQ(s5.mean_abs_error, (0.0 + 2.0) / 2);
+  const auto s9 = summarize_timing(with, 0.9);
+  EXPECT_EQ(s9.fired, 1);
+  EXPECT_DOUBLE_EQ(s9.mean_abs_error, 1.0);
+  std::vector<EpisodeResult> without{with_trace({0.2, 0.3}, 1)};
+  const auto t = completion_timing_table({{"with L_recon", with}, {"without L_recon", without}});
+  ASSERT_EQ(t.columns.size(), 6u);
+  EXPECT_EQ(t.columns[2], "|Δ| @ q ≥ 0.5");
+  EXPECT_DOUBLE_EQ(*t.rows[0][1].value, 2.0);
+  EXPECT_DOUBLE_EQ(*t.rows[0][2].value, 1.0);
+  EXPECT_DOUBLE_EQ(*t.rows[0][3].value, 100.0);
+  EXPECT_DOUBLE_EQ(*t.rows[0][5].value, 50.0);
+  EXPECT_TRUE(t.rows[1][2].is_missing);
+  EXPECT_DOUBLE_EQ(*t.rows[1][3].value, 0.0);
+}
+
+}  // namespace
+}  // namespace mvam::eval

@@ -1,0 +1,70 @@
+#include "memoryvam/eval/memory_analysis.h"
+
+#include <algorithm>
+#include <set>
+
+#include <torch/torch.h>
+
+#include "memoryvam/core/error.h"
+#include "support/fixture.h"
+
+namespace mvam::eval {
+namespace {
+
+TEST(MemoryAnalysis, CosineSimilarityHandComputed) {
+  const auto a = torch::tensor({1.0, 0.0, 1.0, 1.0, 0.0, 0.0}).view({3, 2});
+  const auto s = cosine_similarity_matrix(a, a);
+  EXPECT_NEAR(s[0][0].item<double>(), 1.0, 1e-12);
+  EXPECT_NEAR(s[0][1].item<double>(), 1.0 / std::sqrt(2.0), 1e-12);
+  EXPECT_EQ(s[2][0].item<double>(), 0.0);  // zero vector: 0, not NaN
+}
+
+TEST(MemoryAnalysis, CriticalFrameTable) {
+  // Frames 1 and 2 are near-identical, frame 0 is orthogonal; the gate separates 1 from 2.
+  const auto x = torch::tensor({1.0, 0.0, 0.0, 1.0, 0.0, 1.0, 0.01, 1.0}).view({4, 2});
+  const std::vector<double> q{0.0, 0.1, 0.9, 0.95};
+  const auto t = critical_frame_table(x, q, {1, 2, 0}, {"2nd", "3rd", "start"});
+  ASSERT_EQ(t.rows.size(), 3u);
+  EXPECT_EQ(t.rows[0][0].display, "2nd");
+  EXPECT_NEAR(*t.rows[0][4].value, 1.0 / std::sqrt(1.0001), 1e-12);
+  EXPECT_NEAR(*t.rows[0][7].value, 0.8, 1e-12);
+  EXPECT_NEAR(*t.rows[1][4].value, 0.0, 1e-12);
+  EXPECT_THROW(critical_frame_table(x, q, {5}), Error);
+  EXPECT_THROW(critical_frame_table(x, {0.1}, {1}), Error);
+}
+
+TEST(MemoryAnalysis, DerangementAndShuffledHistory) {
+  for (int64_t n : {2, 3, 10}) {
+    const auto p = derangement(n, 42);
+    std::set<int64_t> seen(p.begin(), p.end());
+    EXPECT_EQ(static_cast<int64_t>(seen.size()), n);
+    for (int64_t i = 0; i < n; ++i) EXPECT_NE(p[static_cast<size_t>(i)], i);
+    EXPECT_EQ(p, derangement(n, 42));
+  }
+  EXPECT_THROW(derangement(1, 0), Error);
+  const auto h = torch::arange(8, torch::kFloat).view({8, 1});
+  auto valid = torch::zeros({8}, torch::kBool);
+  valid.slice(0, 0, 5).fill_(true);
+  const auto s = shuffle_history(h, valid, 3);
+  // Valid frames permuted among themselves; padding untouched.
+  auto first = s.slice(0, 0, 5).flatten();
+  auto sorted = std::get<0>(first.sort());
+  EXPECT_TRUE(test::all_close(sorted, torch::arange(5, torch::kFloat)));
+  EXPECT_TRUE(test::all_close(s.slice(0, 5), h.slice(0, 5)));
+  EXPECT_FALSE(test::all_close(s, h));
+}
+
+TEST(MemoryAnalysis, ShuffledMemoryTable) {
+  TaskSummary a{"full", "unet", "bowl_x3", 20, 0.6, 0.8, 100, 90, {}};
+  TaskSummary b{"full_shuffled", "unet", "bowl_x3", 20, 0.1, 0.4, 100, 90, {}};
+  TaskSummary c{"full", "unet", "bowl_x5", 20, 0.4, 0.5, 100, 90, {}};
+  const auto t = shuffled_memory_table({a, b, c}, "full", "full_shuffled", "unet", {"bowl_x3", "bowl_x5"});
+  ASSERT_EQ(t.rows.size(), 3u);
+  EXPECT_DOUBLE_EQ(*t.rows[0][3].value, 50.0);
+  EXPECT_TRUE(t.rows[1][2].is_missing);
+  EXPECT_EQ(t.rows[2][0].display, "Avg.");
+  EXPECT_DOUBLE_EQ(*t.rows[2][3].value, 50.0);
+}
+
+}  // namespace
+}  // namespace mvam::eval

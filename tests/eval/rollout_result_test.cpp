@@ -1,0 +1,93 @@
+#include "memoryvam/eval/rollout_result.h"
+
+#include <fstream>
+
+#include "memoryvam/core/error.h"
+#include "support/fixture.h"
+
+namespace mvam::eval {
+namespace {
+
+std::vector<EpisodeResult> sample_episodes() {
+  EpisodeResult a;
+  a.task = "bowl_x3";
+  a.seed = 1000003;
+  a.variant = "full";
+  a.backbone = "unet";
+  a.success = true;
+  a.subgoals_done = 3;
+  a.subgoals_total = 3;
+  a.steps = 171;
+  a.end_reason = EndReason::kGate;
+  a.gate_trace = {0.0, 0.125, 0.5, 0.9375};
+  a.completion_step = 2;
+  EpisodeResult b = a;
+  b.task = "shell, game \"quoted\"";  // exercises CSV quoting
+  b.seed = 1000004;
+  b.variant = "none";
+  b.success = false;
+  b.subgoals_done = 1;
+  b.steps = 400;
+  b.end_reason = EndReason::kTMax;
+  b.gate_trace.clear();
+  b.completion_step = -1;
+  return {a, b};
+}
+
+void expect_same(const std::vector<EpisodeResult>& x, const std::vector<EpisodeResult>& y) {
+  ASSERT_EQ(x.size(), y.size());
+  for (size_t i = 0; i < x.size(); ++i) {
+    EXPECT_EQ(x[i].task, y[i].task);
+    EXPECT_EQ(x[i].seed, y[i].seed);
+    EXPECT_EQ(x[i].variant, y[i].variant);
+    EXPECT_EQ(x[i].backbone, y[i].backbone);
+    EXPECT_EQ(x[i].success, y[i].success);
+    EXPECT_EQ(x[i].subgoals_done, y[i].subgoals_done);
+    EXPECT_EQ(x[i].subgoals_total, y[i].subgoals_total);
+    EXPECT_EQ(x[i].steps, y[i].steps);
+    EXPECT_EQ(x[i].end_reason, y[i].end_reason);
+    EXPECT_EQ(x[i].completion_step, y[i].completion_step);
+    EXPECT_EQ(x[i].gate_trace, y[i].gate_trace);
+  }
+}
+
+TEST(RolloutResult, TieredSuccessAndEndReasonNames) {
+  auto e = sample_episodes()[1];
+  EXPECT_DOUBLE_EQ(e.tiered_success(), 1.0 / 3.0);
+  for (EndReason r : all_end_reasons()) EXPECT_EQ(parse_end_reason(to_string(r)), r);
+  EXPECT_EQ(to_string(EndReason::kTMax), "t_max");
+  EXPECT_THROW(parse_end_reason("timeout"), Error);
+}
+
+TEST(RolloutResult, JsonJsonlAndCsvRoundTrip) {
+  test::TempDir dir;
+  const auto eps = sample_episodes();
+  write_episodes_json(dir.file("e.json"), eps);
+  expect_same(read_episodes(dir.file("e.json")), eps);
+  for (const auto& e : eps) append_episode_jsonl(dir.file("e.jsonl"), e);
+  expect_same(read_episodes(dir.file("e.jsonl")), eps);
+  write_episodes_csv(dir.file("e.csv"), eps);
+  expect_same(read_episodes(dir.file("e.csv")), eps);
+}
+
+TEST(RolloutResult, RejectsBadRecords) {
+  test::TempDir dir;
+  auto e = sample_episodes()[0];
+  e.subgoals_done = 4;  // more than the goal length
+  EXPECT_THROW(e.validate(), Error);
+  EXPECT_THROW(append_episode_jsonl(dir.file("x.jsonl"), e), Error);
+  {
+    std::ofstream f(dir.file("bad.jsonl"));
+    f << episode_to_json(sample_episodes()[0]) << "\n{\"task\": \"bowl_x3\"}\n";
+  }
+  try {
+    read_episodes(dir.file("bad.jsonl"));
+    FAIL() << "expected an error";
+  } catch (const Error& err) {
+    EXPECT_NE(std::string(err.what()).find("line 2"), std::string::npos) << err.what();
+  }
+  EXPECT_THROW(read_episodes(dir.file("e.txt")), Error);
+}
+
+}  // namespace
+}  // namespace mvam::eval

@@ -1,0 +1,93 @@
+#include "memoryvam/eval/stop_ratio.h"
+
+#include <torch/torch.h>
+
+#include "memoryvam/core/error.h"
+#include "memoryvam/core/safetensors.h"
+#include "support/fixture.h"
+
+namespace mvam::eval {
+namespace {
+
+// A bright square sliding one pixel per frame until `t_star`, then (optionally) frozen.
+at::Tensor sliding_square(int64_t frames, int64_t t_star, bool freeze) {
+  auto v = torch::zeros({frames, 128, 128, 3}, torch::kUInt8);
+  for (int64_t t = 0; t < frames; ++t) {
+    const int64_t p = freeze ? std::min(t, t_star) : t;
+    v[t].slice(0, 20, 40).slice(1, p, p + 20).fill_(230);
+  }
+  return v;
+}
+
+TEST(StopRatio, VideoFrozenAtCompletionHasRatioZero) {
+  const auto r = stop_ratio(sliding_square(100, 60, true), 60);
+  EXPECT_EQ(r.ratio, 0.0);
+  EXPECT_EQ(r.motion_post, 0.0);
+  EXPECT_GT(r.motion_pre, 0.0);
+  EXPECT_EQ(r.pre_count, 48);
+  EXPECT_EQ(r.post_count, 39);  // clipped at the end of the video (T − 1 − t*)
+}
+
+TEST(StopRatio, SteadyMotionHasRatioOne) {
+  // Constant speed: every frame difference is the same, so post / pre = 1 (up to ε).
+  const auto r = stop_ratio(sliding_square(100, 50, false), 50);
+  EXPECT_NEAR(r.ratio, 1.0, 1e-6);
+}
+
+TEST(StopRatio, WindowsRescaleWithControlRate) {
+  const auto w20 = stop_windows(StopRatioOptions{});
+  EXPECT_EQ(w20.pre, 48);
+  EXPECT_EQ(w20.post, 72);
+  const auto w10 = stop_windows(StopRatioOptions().control_hz(10));
+  EXPECT_EQ(w10.pre, 24);
+  EXPECT_EQ(w10.post, 36);
+  const auto w15 = stop_windows(StopRatioOptions().control_hz(15));
+  EXPECT_EQ(w15.pre, 36);
+  EXPECT_EQ(w15.post, 54);
+  // Hand-computed: motion 2 in each pre step, 1 in each post step (grayscale values given directly).
+  auto g = torch::zeros({9, 4, 4}, torch::kDouble);
+  double level = 0;
+  for (int64_t t = 0; t < 9; ++t) {
+    g[t].fill_(level);
+    level += t < 4 ? 2.0 : 1.0;  // differences into frames 1..4 are 2, into 5..8 are 1
+  }
+  const auto r = stop_ratio_gray(g, 4, StopRatioOptions().w_pre(3).w_post(2).size(4));
+  EXPECT_EQ(r.pre_count, 3);
+  EXPECT_EQ(r.post_count, 2);
+  EXPECT_NEAR(r.ratio, 0.5, 1e-9);
+  EXPECT_THROW(stop_ratio_gray(g, 0), Error);
+  EXPECT_THROW(stop_ratio_gray(g, 8), Error);
+}
+
+TEST(StopRatio, Table3c) {
+  StopRatioResult a, b, c;
+  a.ratio = 0.2;
+  b.ratio = 0.6;
+  c.ratio = 1.8;
+  const auto t = stop_ratio_table({{"with memory", {a, b}}, {"no memory", {c}}, {"empty", {}}},
+                                  StopRatioOptions().control_hz(10));
+  ASSERT_EQ(t.rows.size(), 3u);
+  EXPECT_DOUBLE_EQ(*t.rows[0][2].value, 0.4);
+  EXPECT_DOUBLE_EQ(*t.rows[0][3].value, 0.4);
+  EXPECT_DOUBLE_EQ(*t.rows[0][4].value, 100.0);
+  EXPECT_DOUBLE_EQ(*t.rows[1][4].value, 0.0);
+  EXPECT_TRUE(t.rows[2][2].is_missing);
+  EXPECT_NE(t.notes[0].find("w_pre = 24, w_post = 36"), std::string::npos) << t.notes[0];
+}
+
+TEST(StopRatioParity, MatchesNumpyReference) {
+  const auto g = core::read_safetensors(std::string(MVAM_TEST_DATA_DIR) + "/golden/eval/metrics.safetensors").tensors;
+  const auto frames = g.at("stop_frames");
+  const auto e = g.at("stop_expected");
+  const auto a = stop_ratio(frames, 12, StopRatioOptions().control_hz(10).size(16));
+  EXPECT_NEAR(a.ratio, e[0].item<double>(), 1e-10);
+  EXPECT_EQ(a.pre_count, e[1].item<double>());
+  EXPECT_EQ(a.post_count, e[2].item<double>());
+  const auto b = stop_ratio(frames, 12, StopRatioOptions().w_pre(4).w_post(6).size(16));
+  EXPECT_NEAR(b.ratio, e[3].item<double>(), 1e-10);
+  EXPECT_EQ(b.pre_count, e[4].item<double>());
+  EXPECT_EQ(b.post_count, e[5].item<double>());
+}
+
+}  // namespace
+}  // namespace mvam::eval
