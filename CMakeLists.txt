@@ -38,7 +38,7 @@ mvam_area(policy DEPS backbone)
 mvam_area(data DEPS core LIBS mvam::hdf5)
 mvam_area(sim NO_PCH DEPS core LIBS mujoco::mujoco mvam::gl mvam::av PNG::PNG)
 mvam_area(train DEPS policy data)
-mvam_area(eval DEPS train sim mvam::plot)
+mvam_area(eval DEPS train sim nn mvam::plot)
 
 # The one library target users link: every area that has sources.
 add_library(memoryvam INTERFACE)
