@@ -19,8 +19,8 @@ namespace mvam::sim {
 
 namespace {
 
-constexpr int kSubsteps = static_cast<int>(1.0 / (kControlHz * kPhysicsTimestep) + 0.5);
-constexpr int kSettleSteps = 100;  // physics steps at reset so that objects come to rest
+constexpr int kSubsteps = kPhysicsStepsPerControl;
+constexpr int kSettleSteps = 50;  // physics steps at reset (0.2 s) so that objects come to rest
 constexpr double kMaxLead = 0.06;  // the target may lead the tool centre point by at most this (m): no wind-up
 constexpr double kWorkspaceLo[3] = {-0.35, -0.42, 0.012};
 constexpr double kWorkspaceHi[3] = {0.35, 0.42, 0.40};
@@ -131,7 +131,20 @@ struct Env::Impl {
     mjv_defaultScene(&scene);
     mjv_makeScene(model.get(), &scene, 1000);
     mjr_defaultContext(&render_context);
-    mjr_makeContext(model.get(), &render_context, mjFONTSCALE_50);
+    // MuJoCo reports a GL it cannot load by calling mju_error, which exits the process: turn that into an Error.
+    struct ErrorHook {
+      void (*saved)(const char*) = mju_user_error;
+      ErrorHook() { mju_user_error = [](const char* msg) { throw Error(msg); }; }
+      ~ErrorHook() { mju_user_error = saved; }
+    };
+    try {
+      ErrorHook hook;
+      mjr_makeContext(model.get(), &render_context, mjFONTSCALE_50);
+    } catch (const Error& e) {
+      throw Error("sim: MuJoCo cannot render through the " + gl->backend() + " GL context (" + e.what() +
+                  "); MuJoCo 2.2.2 loads GL through libGL, which needs EGL: apt-get install libegl-mesa0 "
+                  "libgl1-mesa-dri, or use EnvOptions.gl_backend = \"egl\"");
+    }
     mjr_setBuffer(mjFB_OFFSCREEN, &render_context);
     if (render_context.currentBuffer != mjFB_OFFSCREEN)
       throw Error("sim: MuJoCo's offscreen framebuffer is unavailable on this GL context (" + gl->backend() + ")");

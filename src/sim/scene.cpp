@@ -7,6 +7,7 @@
 #include <fmt/format.h>
 
 #include "memoryvam/core/error.h"
+#include "memoryvam/sim/task.h"
 
 namespace mvam::sim {
 
@@ -98,7 +99,7 @@ std::string scene_xml(const SceneSpec& scene, int offscreen) {
   x << "<mujoco model=\"membench\">\n";
   x << "  <compiler angle=\"radian\" autolimits=\"true\"/>\n";
   // Friction grasping needs an elliptic cone, a high impratio and a small timestep (DESIGN.md, Simulation facts).
-  x << fmt::format("  <option timestep=\"0.002\" cone=\"elliptic\" impratio=\"10\" gravity=\"0 0 -9.81\"/>\n");
+  x << fmt::format("  <option timestep=\"{}\" cone=\"elliptic\" impratio=\"10\" gravity=\"0 0 -9.81\"/>\n", kPhysicsTimestep);
   x << fmt::format("  <visual><global offwidth=\"{0}\" offheight=\"{0}\"/><quality shadowsize=\"1024\" offsamples=\"0\"/>"
                    "<headlight ambient=\"0.45 0.45 0.45\" diffuse=\"0.5 0.5 0.5\" specular=\"0 0 0\"/></visual>\n",
                    offscreen);

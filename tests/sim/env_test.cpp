@@ -4,6 +4,7 @@
 #include <cmath>
 #include <numeric>
 
+#include "memoryvam/core/error.h"
 #include "memoryvam/sim/env.h"
 #include "memoryvam/sim/expert.h"
 #include "memoryvam/sim/gl_context.h"
@@ -23,6 +24,17 @@ TEST(SimEnv, HeadlessGlProbe) {
   EXPECT_TRUE(gl.backend == "egl" || gl.backend == "osmesa");
   EXPECT_FALSE(gl.renderer.empty());
   EXPECT_FALSE(mujoco_version().empty());
+}
+
+TEST(SimEnv, OsmesaBackendRendersOrFailsWithAnError) {
+  // MuJoCo 2.2.2 may be unable to load GL through OSMesa; that must be an exception with a fix, not an exit.
+  try {
+    Env env("bowl_plate", {.resolution = 32, .gl_backend = "osmesa"});
+    EXPECT_EQ(env.reset(0).agentview_rgb.size(), 32u * 32u * 3u);
+  } catch (const mvam::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("libegl-mesa0"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(Env("bowl_plate", {.gl_backend = "vulkan"}), mvam::Error);
 }
 
 TEST(SimEnv, RegistryHasFifteenTasksWithScaledHorizons) {

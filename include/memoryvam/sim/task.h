@@ -10,10 +10,12 @@
 
 namespace mvam::sim {
 
-/// Control rate of every task (Hz): one env step = one action = 50 physics steps of 2 ms.
+/// Control rate of every task (Hz): one env step = one action = kPhysicsStepsPerControl physics steps.
 inline constexpr double kControlHz = 10.0;
-/// Physics timestep (s).
-inline constexpr double kPhysicsTimestep = 0.002;
+/// Physics timestep (s). 4 ms held every expert grasp (docs/benchmark.md) at half the cost of 2 ms.
+inline constexpr double kPhysicsTimestep = 0.004;
+/// Physics steps per control step (25 at 10 Hz and 4 ms).
+inline constexpr int kPhysicsStepsPerControl = static_cast<int>(1.0 / (kControlHz * kPhysicsTimestep) + 0.5);
 
 /// The static description of a task; everything an outside caller needs to list, run and score it.
 struct TaskSpec {
