@@ -35,7 +35,7 @@ void BM_Physics(benchmark::State& state) {
   state.counters["physics_steps/s"] = benchmark::Counter(
       double(state.iterations()) * mvam::sim::kPhysicsStepsPerControl, benchmark::Counter::kIsRate);
 }
-BENCHMARK(BM_Physics)->DenseRange(0, 3)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Physics)->DenseRange(0, 3)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 // One agent-view frame (render + read back + flip), shadows off, at 64 / 128 / 256.
 void BM_Render(benchmark::State& state) {
@@ -45,7 +45,7 @@ void BM_Render(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(env.observe().agentview_rgb.data());
   state.counters["frames/s"] = benchmark::Counter(double(state.iterations()), benchmark::Counter::kIsRate);
 }
-BENCHMARK(BM_Render)->Arg(64)->Arg(128)->Arg(256)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Render)->Arg(64)->Arg(128)->Arg(256)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 // The same with shadow maps on, for the ratio.
 void BM_RenderShadows(benchmark::State& state) {
@@ -57,7 +57,7 @@ void BM_RenderShadows(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(env.observe().agentview_rgb.data());
   state.counters["frames/s"] = benchmark::Counter(double(state.iterations()), benchmark::Counter::kIsRate);
 }
-BENCHMARK(BM_RenderShadows)->Arg(128)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_RenderShadows)->Arg(128)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 // A whole expert episode with both cameras at 128x128 (what `collect` does per episode, without writing).
 void BM_ExpertEpisode(benchmark::State& state) {
@@ -78,7 +78,7 @@ void BM_ExpertEpisode(benchmark::State& state) {
   state.counters["steps/episode"] = double(steps) / state.iterations();
   state.counters["env_steps/s"] = benchmark::Counter(double(steps), benchmark::Counter::kIsRate);
 }
-BENCHMARK(BM_ExpertEpisode)->DenseRange(0, 3)->Unit(benchmark::kMillisecond)->Iterations(5);
+BENCHMARK(BM_ExpertEpisode)->DenseRange(0, 3)->Unit(benchmark::kMillisecond)->Iterations(5)->UseRealTime();
 
 }  // namespace
 

@@ -9,6 +9,7 @@
 #include <optional>
 #include <random>
 
+#include "memoryvam/core/config.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/sim/gl_context.h"
 #include "memoryvam/sim/success_rule.h"
@@ -298,6 +299,20 @@ struct Env::Impl {
 };
 
 std::string mujoco_version() { return mj_versionString(); }
+
+EnvOptions env_options_from_config(const core::Config& cfg) {
+  EnvOptions o;
+  if (cfg.has("sim.control_hz") && std::abs(cfg.get<double>("sim.control_hz") - kControlHz) > 1e-9)
+    throw Error("sim.control_hz = " + std::to_string(cfg.get<double>("sim.control_hz")) +
+                " but the simulator runs at " + std::to_string(kControlHz) + " Hz; set sim.control_hz = 10.0");
+  o.resolution = static_cast<int>(cfg.get_or<int64_t>("sim.resolution", o.resolution));
+  o.shadows = cfg.get_or<bool>("sim.shadows", o.shadows);
+  o.success_hold_steps = static_cast<int>(cfg.get_or<int64_t>("sim.success_hold_steps", o.success_hold_steps));
+  o.gl_backend = cfg.get_or<std::string>("sim.gl_backend", o.gl_backend);
+  if (o.resolution < 8 || o.resolution > 2048) throw Error("sim.resolution must be in [8, 2048]");
+  if (o.success_hold_steps < -1) throw Error("sim.success_hold_steps must be >= -1 (-1 = run to t_max)");
+  return o;
+}
 
 Env::Env(const std::string& task, EnvOptions options) : impl_(std::make_unique<Impl>()) {
   impl_->options = std::move(options);

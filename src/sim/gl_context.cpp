@@ -156,7 +156,11 @@ GlInfo probe_gl() {
     info.vendor = text(kGlVendor);
     info.renderer = text(kGlRenderer);
     info.version = text(kGlVersion);
-    info.ok = true;
+    // MuJoCo 2.2.2 loads GL through libGL's dispatch, which serves EGL contexts but not OSMesa's.
+    info.ok = info.backend == "egl";
+    if (!info.ok)
+      info.error = std::string("only an OSMesa context could be made, and MuJoCo 2.2.2 cannot render through it; fix: ") +
+                   kGlFixHint;
   } catch (const std::exception& e) {
     info.ok = false;
     info.error = e.what();

@@ -43,16 +43,23 @@ void open_box(std::ostringstream& x, const std::string& name, double hx, double 
   // Walls stand on the base (or hang from it when inverted) so that only one box touches the support: fewer contacts.
   const double wall_half = (h - bottom) / 2;
   const double wall_z = inverted ? wall_half : bottom + wall_half;
+  // An inverted cup rests on four small feet instead of its four walls (4 contacts instead of 16): its walls are in
+  // collision class 2, which the fingers and other cups see but the table does not.
+  const std::string wall_class = inverted ? " contype=\"2\" conaffinity=\"2\"" : "";
+  if (inverted)
+    for (int i = 0; i < 4; ++i)
+      x << fmt::format("      <geom type=\"sphere\" size=\"0.004\" pos=\"{} {} 0.004\" rgba=\"{}\" density=\"{}\"/>\n",
+                       (i & 1 ? 1 : -1) * (hx - wh), (i & 2 ? 1 : -1) * (hy - wh), rgba, density);
   x << fmt::format("      <geom name=\"{}_base\" type=\"box\" size=\"{} {} {}\" pos=\"0 0 {}\" rgba=\"{}\" density=\"{}\"/>\n",
                    name, hx, hy, bottom / 2, base_z, rgba, density);
-  x << fmt::format("      <geom name=\"{}_wx0\" type=\"box\" size=\"{} {} {}\" pos=\"{} 0 {}\" rgba=\"{}\" density=\"{}\"/>\n",
-                   name, wh, hy, wall_half, hx - wh, wall_z, rgba, density);
-  x << fmt::format("      <geom name=\"{}_wx1\" type=\"box\" size=\"{} {} {}\" pos=\"{} 0 {}\" rgba=\"{}\" density=\"{}\"/>\n",
-                   name, wh, hy, wall_half, -(hx - wh), wall_z, rgba, density);
-  x << fmt::format("      <geom name=\"{}_wy0\" type=\"box\" size=\"{} {} {}\" pos=\"0 {} {}\" rgba=\"{}\" density=\"{}\"/>\n",
-                   name, hx - w, wh, wall_half, hy - wh, wall_z, rgba, density);
-  x << fmt::format("      <geom name=\"{}_wy1\" type=\"box\" size=\"{} {} {}\" pos=\"0 {} {}\" rgba=\"{}\" density=\"{}\"/>\n",
-                   name, hx - w, wh, wall_half, -(hy - wh), wall_z, rgba, density);
+  x << fmt::format("      <geom name=\"{}_wx0\" type=\"box\" size=\"{} {} {}\" pos=\"{} 0 {}\" rgba=\"{}\" density=\"{}\"{}/>\n",
+                   name, wh, hy, wall_half, hx - wh, wall_z, rgba, density, wall_class);
+  x << fmt::format("      <geom name=\"{}_wx1\" type=\"box\" size=\"{} {} {}\" pos=\"{} 0 {}\" rgba=\"{}\" density=\"{}\"{}/>\n",
+                   name, wh, hy, wall_half, -(hx - wh), wall_z, rgba, density, wall_class);
+  x << fmt::format("      <geom name=\"{}_wy0\" type=\"box\" size=\"{} {} {}\" pos=\"0 {} {}\" rgba=\"{}\" density=\"{}\"{}/>\n",
+                   name, hx - w, wh, wall_half, hy - wh, wall_z, rgba, density, wall_class);
+  x << fmt::format("      <geom name=\"{}_wy1\" type=\"box\" size=\"{} {} {}\" pos=\"0 {} {}\" rgba=\"{}\" density=\"{}\"{}/>\n",
+                   name, hx - w, wh, wall_half, -(hy - wh), wall_z, rgba, density, wall_class);
 }
 
 void object_body(std::ostringstream& x, const ObjectSpec& o, int index) {
@@ -131,7 +138,7 @@ std::string scene_xml(const SceneSpec& scene, int offscreen) {
     const char* n = side == 0 ? "finger_l" : "finger_r";
     x << fmt::format("      <body name=\"{0}\" pos=\"0 0 0\">\n"
                      "        <joint name=\"{0}\" type=\"slide\" axis=\"0 {1} 0\" range=\"0 {2}\" armature=\"0.05\" damping=\"8\"/>\n"
-                     "        <geom name=\"{0}\" type=\"box\" size=\"0.012 0.006 0.045\" pos=\"0 {3} -0.055\" friction=\"1.5 0.02 0.002\" "
+                     "        <geom name=\"{0}\" type=\"box\" size=\"0.012 0.006 0.045\" pos=\"0 {3} -0.055\" friction=\"1.5 0.02 0.002\" contype=\"3\" conaffinity=\"3\" "
                      "rgba=\"0.35 0.35 0.4 1\" mass=\"0.05\"/>\n"
                      "      </body>\n",
                      n, s, kFingerMax, s * 0.006);

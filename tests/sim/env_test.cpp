@@ -4,6 +4,7 @@
 #include <cmath>
 #include <numeric>
 
+#include "memoryvam/core/config.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/sim/env.h"
 #include "memoryvam/sim/expert.h"
@@ -184,6 +185,25 @@ TEST(SimRules, ShellGameLiftingTheWrongCupFails) {
   EXPECT_TRUE(r.done);
   EXPECT_FALSE(r.success);
   EXPECT_EQ(r.end_reason, "wrong_choice");
+}
+
+}  // namespace
+}  // namespace mvam::sim
+
+namespace mvam::sim {
+namespace {
+
+TEST(SimEnv, OptionsFromPresetSection) {
+  auto cfg = core::Config::from_string(
+      "[sim]\ncontrol_hz = 10.0\nresolution = 48\nshadows = true\nsuccess_hold_steps = -1\n", "test");
+  const EnvOptions o = env_options_from_config(cfg);
+  EXPECT_EQ(o.resolution, 48);
+  EXPECT_TRUE(o.shadows);
+  EXPECT_EQ(o.success_hold_steps, -1);
+  EXPECT_THROW(env_options_from_config(core::Config::from_string("[sim]\ncontrol_hz = 20.0\n", "test")), Error);
+  EXPECT_THROW(env_options_from_config(core::Config::from_string("[sim]\nresolution = 4\n", "test")), Error);
+  for (const char* preset : {"tiny", "small", "paper"})
+    EXPECT_NO_THROW(env_options_from_config(core::Config::load_preset(preset))) << preset;
 }
 
 }  // namespace

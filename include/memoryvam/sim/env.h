@@ -26,6 +26,10 @@
 struct mjModel_;
 struct mjData_;
 
+namespace mvam::core {
+class Config;
+}
+
 namespace mvam::sim {
 
 using Action = std::array<float, 7>;
@@ -44,6 +48,10 @@ struct EnvOptions {
   int max_steps = 0;               ///< 0 = the task's horizon
   std::string gl_backend;          ///< "", "egl" or "osmesa"
 };
+
+/// EnvOptions from a preset's [sim] section (sim.resolution, sim.shadows, sim.success_hold_steps, sim.gl_backend;
+/// missing keys keep the defaults). sim.control_hz, when present, must equal kControlHz (the rate is fixed).
+EnvOptions env_options_from_config(const core::Config& cfg);
 
 /// One observation, LIBERO layout.
 struct Observation {

@@ -4,8 +4,9 @@
 //   mvam::sim::GlContext gl;          // throws mvam::Error with a fix hint when neither backend works
 //   gl.make_current();                // before any mjr_* call on this thread
 //
-// MuJoCo needs a compatibility-profile context and loads GL functions itself; both backends give identical pixels
-// on llvmpipe (DESIGN.md, Simulation facts).
+// MuJoCo needs a compatibility-profile context and loads GL functions itself, through libGL's dispatch: that works
+// with EGL contexts, not with OSMesa ones (measured here: mjr_makeContext fails with "gladLoadGL error"), so the
+// OSMesa fallback only serves the probe's report; Env throws a clear error when it is all there is.
 #include <memory>
 #include <string>
 
@@ -13,7 +14,7 @@ namespace mvam::sim {
 
 /// What `probe_gl()` found: which backend made a context and what the driver reports.
 struct GlInfo {
-  bool ok = false;
+  bool ok = false;       ///< MuJoCo can render: an EGL context works (MuJoCo 2.2.2 cannot load GL via OSMesa)
   std::string backend;   ///< "egl" or "osmesa" (empty when !ok)
   std::string vendor;    ///< GL_VENDOR
   std::string renderer;  ///< GL_RENDERER, e.g. "llvmpipe (LLVM 15.0.6, 256 bits)"
