@@ -52,30 +52,26 @@ std::vector<RecapBenchRow> bench_recap(const MemoryConfig& config, const RecapBe
 
     // Full recomputation: the whole history through the compressor each step.
     HistoryBatch h{frames, torch::ones({1, T}, torch::kBool), torch::arange(T, torch::kLong).unsqueeze(0)};
-    std::vector<double> full;
-    for (int64_t r = 0; r <= options.repeats; ++r) {
-      const auto t0 = Clock::now();
-      const auto g = recap(h).tokens;
-      const double ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-      if (r > 0) full.push_back(ms);  // the first run is the warm-up
-      (void)g;
-    }
-
     // Streaming: hold exactly T frames (cap T, so every further step overwrites one slot) and time
     // append + memory. T = 1 restarts the episode each step.
-    std::vector<double> stream;
     StreamingRecap s(recap, std::max<int64_t>(T, 2));
     if (T >= 2)
       for (int64_t t = 0; t < T; ++t) s.append(frames.select(1, t));
     const at::Tensor x = torch::randn({1, P, D});
+    // The two modes alternate step by step so that both see the same machine load; run 0 is the warm-up.
+    std::vector<double> full, stream;
     for (int64_t r = 0; r <= options.repeats; ++r) {
-      const auto t0 = Clock::now();
+      auto t0 = Clock::now();
+      at::Tensor g = recap(h).tokens;
+      const double full_ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+      t0 = Clock::now();
       if (T == 1) s.reset();
       s.append(x);
-      const auto g = s.memory().tokens;
-      const double ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-      if (r > 0) stream.push_back(ms);
-      (void)g;
+      g = s.memory().tokens;
+      const double stream_ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+      if (r == 0) continue;
+      full.push_back(full_ms);
+      stream.push_back(stream_ms);
     }
     if (s.size() != T) throw Error("bench_recap: streaming held " + std::to_string(s.size()) + " frames, expected " +
                                    std::to_string(T));

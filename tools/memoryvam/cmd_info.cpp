@@ -1,17 +1,35 @@
-// memoryvam info: the resolved config of a preset (parameter counts per component are added by the model areas).
+// memoryvam info: the resolved config of a preset and parameter counts per component (from the model areas).
 #include <cstdio>
+#include <utility>
+#include <vector>
+
+#include <nlohmann/json.hpp>
 
 #include "commands.h"
+#include "memoryvam/memory/memory_config.h"
 
 namespace mvam::cli {
 
 void add_info_command(CLI::App& app) {
   auto* cmd = app.add_subcommand("info", "show a preset's resolved config and parameter counts");
   auto opts = std::make_shared<PresetOptions>();
+  auto json = std::make_shared<bool>(false);
   opts->add_to(cmd);
-  cmd->callback([opts] {
+  cmd->add_flag("--json", *json, "print the parameter counts as JSON");
+  cmd->callback([opts, json] {
     auto cfg = opts->resolve();
+    // Each model area appends "<area>.<component>" counts.
+    std::vector<std::pair<std::string, int64_t>> counts;
+    for (const auto& c : memory::parameter_counts(memory::MemoryConfig::from(cfg))) counts.push_back(c);
+    if (*json) {
+      nlohmann::json params = nlohmann::json::object();
+      for (const auto& [name, n] : counts) params[name] = n;
+      std::printf("%s\n", nlohmann::json{{"preset", opts->preset}, {"parameters", params}}.dump(2).c_str());
+      return;
+    }
     std::printf("%s", cfg.to_toml().c_str());
+    std::printf("\n# parameters\n");
+    for (const auto& [name, n] : counts) std::printf("# %-24s %12lld\n", name.c_str(), static_cast<long long>(n));
   });
 }
 

@@ -19,6 +19,8 @@ struct PresetOptions {
 
 void add_doctor_command(CLI::App& app);
 void add_info_command(CLI::App& app);
+/// `bench memory` (creates the `bench` group when it does not exist yet).
+void add_bench_memory_command(CLI::App& app);
 void add_collect_command(CLI::App& app);
 void add_render_command(CLI::App& app);
 void add_tasks_command(CLI::App& app);

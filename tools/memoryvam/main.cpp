@@ -14,6 +14,7 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   mvam::cli::add_doctor_command(app);
   mvam::cli::add_info_command(app);
+  mvam::cli::add_bench_memory_command(app);
   mvam::cli::add_collect_command(app);
   mvam::cli::add_render_command(app);
   mvam::cli::add_train_command(app);

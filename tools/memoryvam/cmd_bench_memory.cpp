@@ -1,0 +1,49 @@
+// memoryvam bench memory: per-step latency of streaming vs full Recap recomputation (library: memory/recap_bench.h).
+#include <cstdio>
+
+#include <nlohmann/json.hpp>
+
+#include "commands.h"
+#include "memoryvam/memory/memory_config.h"
+#include "memoryvam/memory/recap_bench.h"
+
+namespace mvam::cli {
+
+void add_bench_memory_command(CLI::App& app) {
+  // `bench` groups the benchmark subcommands; whichever area registers first creates it.
+  CLI::App* bench = nullptr;
+  for (auto* s : app.get_subcommands([](CLI::App* a) { return a->get_name() == "bench"; })) bench = s;
+  if (bench == nullptr) {
+    bench = app.add_subcommand("bench", "benchmarks");
+    bench->require_subcommand(1);
+  }
+  auto* cmd = bench->add_subcommand("memory", "Recap Compressor per-step latency: streaming vs full recomputation");
+  auto opts = std::make_shared<PresetOptions>();
+  auto bo = std::make_shared<memory::RecapBenchOptions>();
+  auto json = std::make_shared<bool>(false);
+  opts->add_to(cmd, "paper");
+  cmd->add_option("--history", bo->history_lengths, "history lengths to measure")->capture_default_str();
+  cmd->add_option("--repeats", bo->repeats, "timed steps per length and mode (median reported)")->capture_default_str();
+  cmd->add_flag("--json", *json, "print JSON instead of a table");
+  cmd->callback([opts, bo, json] {
+    const auto mc = memory::MemoryConfig::from(opts->resolve());
+    const auto rows = memory::bench_recap(mc, *bo);
+    if (*json) {
+      nlohmann::json out = nlohmann::json::array();
+      for (const auto& r : rows)
+        out.push_back({{"history", r.history}, {"full_ms", r.full_ms}, {"stream_ms", r.stream_ms},
+                       {"speedup", r.speedup}, {"full_flops", r.full_flops}, {"stream_flops", r.stream_flops},
+                       {"full_gflops_per_s", r.full_gflops}, {"stream_gflops_per_s", r.stream_gflops}});
+      std::printf("%s\n", nlohmann::json{{"preset", opts->preset}, {"rows", out}}.dump(2).c_str());
+      return;
+    }
+    std::printf("%8s %10s %10s %8s %12s %12s %10s %10s\n", "history", "full ms", "stream ms", "speedup",
+                "full MFLOP", "stream MFLOP", "full GF/s", "stream GF/s");
+    for (const auto& r : rows)
+      std::printf("%8lld %10.3f %10.3f %7.1fx %12.1f %12.1f %10.1f %10.1f\n", static_cast<long long>(r.history),
+                  r.full_ms, r.stream_ms, r.speedup, r.full_flops / 1e6, r.stream_flops / 1e6, r.full_gflops,
+                  r.stream_gflops);
+  });
+}
+
+}  // namespace mvam::cli
