@@ -173,6 +173,7 @@ TEST(Policy, EveryVariantAndBackboneRunsAnEpisodeStep) {
       const bool pathway2 = variant == "pathway2" || variant == "full";
       if (backbone == "unet") EXPECT_EQ(p.model()->action_head->options.use_memory(), pathway2);
       else EXPECT_EQ(p.model()->action_transformer->options.use_memory(), pathway2);
+      if (p.model()->has_memory()) force_gate(p, -50.0);  // an untrained gate may fire at once
       ActionChunker chunker(p, 2, 3, 2);
       while (!chunker.all_done())
         chunker.step({observation(chunker.steps(), 0), observation(chunker.steps(), 1)}, {kBowl, kBowl});
