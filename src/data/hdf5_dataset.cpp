@@ -118,12 +118,16 @@ void write_tensor(hid_t group, const char* name, const at::Tensor& tensor, int g
   const at::Tensor t = tensor.contiguous().cpu();
   std::vector<hsize_t> dims(t.sizes().begin(), t.sizes().end());
   Hid space(H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr), H5Sclose);
+  // Every dataset is chunked with a Fletcher-32 checksum, so a damaged byte is a read error rather than a silently
+  // wrong value; images are split one frame per chunk and gzip-compressed.
   Hid dcpl(H5Pcreate(H5P_DATASET_CREATE), H5Pclose);
-  if (gzip_level > 0 && !dims.empty() && dims[0] > 0 && H5Zfilter_avail(H5Z_FILTER_DEFLATE) > 0) {
+  if (!dims.empty() && t.numel() > 0) {
     std::vector<hsize_t> chunk = dims;
-    chunk[0] = 1;
+    if (gzip_level > 0) chunk[0] = 1;
     H5Pset_chunk(dcpl.get(), static_cast<int>(chunk.size()), chunk.data());
-    H5Pset_deflate(dcpl.get(), static_cast<unsigned>(gzip_level));
+    if (gzip_level > 0 && H5Zfilter_avail(H5Z_FILTER_DEFLATE) > 0)
+      H5Pset_deflate(dcpl.get(), static_cast<unsigned>(gzip_level));
+    if (H5Zfilter_avail(H5Z_FILTER_FLETCHER32) > 0) H5Pset_fletcher32(dcpl.get());
   }
   const TypePair tp = types_for(t.scalar_type());
   Hid ds(ok(H5Dcreate2(group, name, tp.file, space.get(), H5P_DEFAULT, dcpl.get(), H5P_DEFAULT),
@@ -259,7 +263,10 @@ DatasetWriter::DatasetWriter(std::string path, DatasetWriterOptions options)
   if (p.has_parent_path() && !fs::exists(p.parent_path()))
     throw Error(path_ + ": folder " + p.parent_path().string() + " does not exist; create it first");
   temp_ = path_ + ".tmp." + std::to_string(::getpid());
-  h_->file = Hid(ok(H5Fcreate(temp_.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT),
+  // HDF5 1.8+ object-header format: metadata carries checksums too (h5py and LIBERO's tools read it).
+  Hid fapl(H5Pcreate(H5P_FILE_ACCESS), H5Pclose);
+  H5Pset_libver_bounds(fapl.get(), H5F_LIBVER_V110, H5F_LIBVER_V110);
+  h_->file = Hid(ok(H5Fcreate(temp_.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl.get()),
                     path_ + ": cannot create " + temp_ + " (permissions? disk full?)"),
                  H5Fclose);
   h_->data = create_group(h_->file.get(), "data", path_);

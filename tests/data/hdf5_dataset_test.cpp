@@ -10,6 +10,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <random>
 
 #include "memoryvam/core/error.h"
 #include "memoryvam/data/episode.h"
@@ -263,6 +264,37 @@ TEST(Hdf5Dataset, TruncatedOrGarbageFileIsAClearError) {
   std::ofstream(dir.file("junk.hdf5")) << "this is not an hdf5 file";
   EXPECT_THROW(DatasetReader(dir.file("junk.hdf5")), Error);
   EXPECT_THROW(DatasetReader(dir.file("absent.hdf5")), Error);
+}
+
+TEST(Hdf5Dataset, CorruptedBytesAreDetectedNotSilentlyRead) {
+  // Checksums on data chunks and on the chunk index (HDF5 1.10 format): damaged bytes anywhere give an error, or
+  // (when they hit unused space) the original content, never different values and never a crash.
+  test::TempDir dir;
+  const std::string path = dir.file("ok.hdf5");
+  const std::vector<Episode> eps = {random_episode("bowl_x3", 12, 16, 16, 21), random_episode("bowl_x3", 9, 16, 16, 22)};
+  write_dataset(path, eps);
+  std::ifstream in(path, std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  std::mt19937 rng(7);
+  int errors = 0, same = 0;
+  const int trials = 60;
+  for (int trial = 0; trial < trials; ++trial) {
+    std::string b = bytes;
+    const size_t at = rng() % b.size(), n = 1 + rng() % 32;
+    for (size_t i = at; i < std::min(b.size(), at + n); ++i) b[i] = static_cast<char>(b[i] ^ (1 + rng() % 255));
+    const std::string bad = dir.file("bad.hdf5");
+    std::ofstream(bad, std::ios::binary).write(b.data(), static_cast<std::streamsize>(b.size()));
+    try {
+      const auto back = read_dataset(bad);
+      ASSERT_EQ(back.size(), eps.size()) << "bytes " << at << "+" << n;
+      for (size_t i = 0; i < eps.size(); ++i) ASSERT_TRUE(episodes_equal(back[i], eps[i])) << "bytes " << at << "+" << n;
+      ++same;
+    } catch (const Error& e) {
+      ++errors;
+    }
+  }
+  std::printf("corruptions: %d errors, %d read back unchanged\n", errors, same);
+  EXPECT_GE(errors, trials * 8 / 10);
 }
 
 TEST(Hdf5Dataset, ReportsLibraryVersion) {

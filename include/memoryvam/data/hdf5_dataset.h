@@ -8,6 +8,8 @@
 //   data/demo_N/obs/joint_states [T, J], rewards [T], dones [T]
 //   data/demo_N/subgoal_progress [T] int32 (memoryvam); attrs: num_samples, task, instruction, seed, success
 //
+// Every dataset is chunked with a Fletcher-32 checksum and files use the HDF5 1.10 format (checksummed metadata
+// and chunk indices), so damaged bytes become read errors instead of wrong values; reading them needs HDF5 >= 1.10.
 // Writing goes to a temporary name that close() renames into place. Reading accepts files written here and
 // files from LIBERO / LIBERO-Mem: keys it does not use (states, robot_states, ee_states, bddl_file_content, ...)
 // are ignored, numeric datasets of any width are converted, and a missing key it needs is a one-line
