@@ -1,5 +1,8 @@
 #include "memoryvam/eval/fvd.h"
 
+#include <cmath>
+#include <iostream>
+
 #include <torch/torch.h>
 
 #include "memoryvam/core/error.h"
@@ -9,7 +12,7 @@
 namespace mvam::eval {
 namespace {
 
-const std::string kDir = std::string(MVAM_TEST_DATA_DIR) + "/golden/eval/";
+const std::string kFvdDir = std::string(MVAM_TEST_DATA_DIR) + "/golden/eval/";
 
 TEST(Fvd, IdenticalFeatureSetsHaveDistanceZero) {
   torch::manual_seed(0);
@@ -44,23 +47,26 @@ TEST(Fvd, StatsFileRoundTrip) {
 }
 
 TEST(FvdParity, FrechetDistanceMatchesNumpyReference) {
-  const auto g = core::read_safetensors(kDir + "metrics.safetensors").tensors;
+  const auto g = core::read_safetensors(kFvdDir + "metrics.safetensors").tensors;
   const double d = frechet_distance(g.at("fd_a"), g.at("fd_b"));
   const double ref = g.at("fd_expected")[0].item<double>();
   EXPECT_NEAR(d, ref, 1e-8 * ref) << "C++ " << d << " numpy " << ref;
+  std::cout << "Fréchet distance C++ " << d << " numpy " << ref << " rel diff " << std::abs(d - ref) / ref << "\n";
 }
 
 TEST(FvdParity, TorchScriptFeatureNetworkMatchesPython) {
-  const auto g = core::read_safetensors(kDir + "metrics.safetensors").tensors;
-  TorchScriptVideoFeatures net(kDir + "tiny_video_features.pt");
+  const auto g = core::read_safetensors(kFvdDir + "metrics.safetensors").tensors;
+  TorchScriptVideoFeatures net(kFvdDir + "tiny_video_features.pt");
   const auto videos = g.at("video_in");
   const auto f = net.features(videos);
   EXPECT_TRUE(test::all_close(f, g.at("video_features_expected"), 1e-5));
+  std::cout << "TorchScript features max |C++ - python|: " << test::max_abs_diff(f, g.at("video_features_expected"))
+            << "\n";
   // FVD through the interface: a set against itself is 0, against a shifted set it is not.
   EXPECT_NEAR(fvd(net, videos, videos, 2), 0.0, 1e-6);
   EXPECT_GT(fvd(net, videos, (videos * 0.5).contiguous(), 2), 1e-6);
-  EXPECT_THROW(TorchScriptVideoFeatures(kDir + "missing.pt"), Error);
-  EXPECT_THROW(TorchScriptVideoFeatures(kDir + "metrics.safetensors"), Error);
+  EXPECT_THROW(TorchScriptVideoFeatures(kFvdDir + "missing.pt"), Error);
+  EXPECT_THROW(TorchScriptVideoFeatures(kFvdDir + "metrics.safetensors"), Error);
 }
 
 }  // namespace

@@ -2,6 +2,8 @@
 
 #include <cmath>
 
+#include <iostream>
+
 #include <torch/torch.h>
 
 #include "memoryvam/core/error.h"
@@ -59,6 +61,8 @@ TEST(ImageMetricsParity, SsimAndPsnrMatchNumpyReference) {
   const auto g = core::read_safetensors(kGolden).tensors;
   const auto pred = g.at("ssim_pred"), target = g.at("ssim_target");
   EXPECT_TRUE(test::all_close(ssim(pred, target), g.at("ssim_expected"), 1e-10));
+  std::cout << "SSIM max |C++ - numpy|: " << test::max_abs_diff(ssim(pred, target), g.at("ssim_expected"))
+            << ", PSNR: " << test::max_abs_diff(psnr(pred, target), g.at("psnr_expected")) << "\n";
   EXPECT_TRUE(test::all_close(psnr(pred, target), g.at("psnr_expected"), 1e-9));
   EXPECT_TRUE(test::all_close(ssim(pred.to(torch::kDouble) * 255.0, target.to(torch::kDouble) * 255.0, SsimOptions().data_range(255.0)),
                               g.at("ssim255_expected"), 1e-9));

@@ -1,5 +1,7 @@
 #include "memoryvam/eval/lpips.h"
 
+#include <iostream>
+
 #include <torch/torch.h>
 
 #include "memoryvam/core/error.h"
@@ -10,7 +12,7 @@
 namespace mvam::eval {
 namespace {
 
-const std::string kDir = std::string(MVAM_TEST_DATA_DIR) + "/golden/eval/";
+const std::string kLpipsDir = std::string(MVAM_TEST_DATA_DIR) + "/golden/eval/";
 const std::vector<int64_t> kSmall{8, 12, 16, 8, 8};
 
 TEST(Lpips, DocumentedWeightNames) {
@@ -54,11 +56,12 @@ TEST(Lpips, IdenticalImagesHaveDistanceZeroAndLoaderChecksNames) {
 
 TEST(LpipsParity, MatchesTorchReference) {
   Lpips net(LpipsOptions().channels(kSmall));
-  load_lpips_weights(*net, kDir + "lpips_weights.safetensors");
-  const auto g = core::read_safetensors(kDir + "metrics.safetensors").tensors;
+  load_lpips_weights(*net, kLpipsDir + "lpips_weights.safetensors");
+  const auto g = core::read_safetensors(kLpipsDir + "metrics.safetensors").tensors;
   torch::NoGradGuard no_grad;
   const auto d = net->forward(g.at("lpips_a"), g.at("lpips_b"));
   EXPECT_TRUE(test::all_close(d, g.at("lpips_expected"), 1e-6));
+  std::cout << "LPIPS max |C++ - torch|: " << test::max_abs_diff(d, g.at("lpips_expected")) << "\n";
   const auto layers = net->layer_distances(g.at("lpips_a"), g.at("lpips_b"));
   for (size_t l = 0; l < layers.size(); ++l)
     EXPECT_TRUE(test::all_close(layers[l], g.at("lpips_layers_expected")[static_cast<int64_t>(l)], 1e-6)) << l;

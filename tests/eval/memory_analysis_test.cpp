@@ -3,6 +3,9 @@
 #include <algorithm>
 #include <set>
 
+#include <cmath>
+#include <iostream>
+
 #include <torch/torch.h>
 
 #include "memoryvam/core/error.h"
@@ -21,7 +24,7 @@ TEST(MemoryAnalysis, CosineSimilarityHandComputed) {
 
 TEST(MemoryAnalysis, CriticalFrameTable) {
   // Frames 1 and 2 are near-identical, frame 0 is orthogonal; the gate separates 1 from 2.
-  const auto x = torch::tensor({1.0, 0.0, 0.0, 1.0, 0.0, 1.0, 0.01, 1.0}).view({4, 2});
+  const auto x = torch::tensor({1.0, 0.0, 0.0, 1.0, 0.01, 1.0, 0.0, 1.0}, torch::kDouble).view({4, 2});
   const std::vector<double> q{0.0, 0.1, 0.9, 0.95};
   const auto t = critical_frame_table(x, q, {1, 2, 0}, {"2nd", "3rd", "start"});
   ASSERT_EQ(t.rows.size(), 3u);
@@ -29,6 +32,7 @@ TEST(MemoryAnalysis, CriticalFrameTable) {
   EXPECT_NEAR(*t.rows[0][4].value, 1.0 / std::sqrt(1.0001), 1e-12);
   EXPECT_NEAR(*t.rows[0][7].value, 0.8, 1e-12);
   EXPECT_NEAR(*t.rows[1][4].value, 0.0, 1e-12);
+  EXPECT_NEAR(*t.rows[2][4].value, 0.01 / std::sqrt(1.0001), 1e-12);
   EXPECT_THROW(critical_frame_table(x, q, {5}), Error);
   EXPECT_THROW(critical_frame_table(x, {0.1}, {1}), Error);
 }

@@ -1,5 +1,8 @@
 #include "memoryvam/eval/stop_ratio.h"
 
+#include <cmath>
+#include <iostream>
+
 #include <torch/torch.h>
 
 #include "memoryvam/core/error.h"
@@ -31,7 +34,8 @@ TEST(StopRatio, VideoFrozenAtCompletionHasRatioZero) {
 TEST(StopRatio, SteadyMotionHasRatioOne) {
   // Constant speed: every frame difference is the same, so post / pre = 1 (up to ε).
   const auto r = stop_ratio(sliding_square(100, 50, false), 50);
-  EXPECT_NEAR(r.ratio, 1.0, 1e-6);
+  EXPECT_NEAR(r.motion_post, r.motion_pre, 1e-12);
+  EXPECT_NEAR(r.ratio, r.motion_pre / (r.motion_pre + 1e-8), 1e-12);  // 1 up to ε
 }
 
 TEST(StopRatio, WindowsRescaleWithControlRate) {
@@ -54,7 +58,7 @@ TEST(StopRatio, WindowsRescaleWithControlRate) {
   const auto r = stop_ratio_gray(g, 4, StopRatioOptions().w_pre(3).w_post(2).size(4));
   EXPECT_EQ(r.pre_count, 3);
   EXPECT_EQ(r.post_count, 2);
-  EXPECT_NEAR(r.ratio, 0.5, 1e-9);
+  EXPECT_NEAR(r.ratio, 1.0 / (2.0 + 1e-8), 1e-15);
   EXPECT_THROW(stop_ratio_gray(g, 0), Error);
   EXPECT_THROW(stop_ratio_gray(g, 8), Error);
 }
@@ -81,6 +85,7 @@ TEST(StopRatioParity, MatchesNumpyReference) {
   const auto e = g.at("stop_expected");
   const auto a = stop_ratio(frames, 12, StopRatioOptions().control_hz(10).size(16));
   EXPECT_NEAR(a.ratio, e[0].item<double>(), 1e-10);
+  std::cout << "stop ratio |C++ - numpy|: " << std::abs(a.ratio - e[0].item<double>()) << "\n";
   EXPECT_EQ(a.pre_count, e[1].item<double>());
   EXPECT_EQ(a.post_count, e[2].item<double>());
   const auto b = stop_ratio(frames, 12, StopRatioOptions().w_pre(4).w_post(6).size(16));

@@ -23,7 +23,7 @@ EpisodeResult ep(const std::string& variant, const std::string& task, bool succe
   return e;
 }
 
-std::vector<EpisodeResult> sample() {
+std::vector<EpisodeResult> sample_summary_episodes() {
   return {
       // full / bowl_x3: 3 of 4 succeed; tiered (3+3+3+1)/12 = 10/12.
       ep("full", "bowl_x3", true, 3, 3, 100, EndReason::kGate),
@@ -40,7 +40,7 @@ std::vector<EpisodeResult> sample() {
 }
 
 TEST(SuccessTable, SummarizeHandComputed) {
-  const auto s = summarize(sample());
+  const auto s = summarize(sample_summary_episodes());
   ASSERT_EQ(s.size(), 3u);
   // Canonical order: "none" before "full"; tasks alphabetical.
   EXPECT_EQ(s[0].variant, "none");
@@ -61,7 +61,7 @@ TEST(SuccessTable, SummarizeHandComputed) {
 }
 
 TEST(SuccessTable, Table1RowsColumnsAndAverage) {
-  const auto t = success_table(summarize(sample()), table1_layout(), SuccessMetric::kSuccessRate);
+  const auto t = success_table(summarize(sample_summary_episodes()), table1_layout(), SuccessMetric::kSuccessRate);
   ASSERT_EQ(t.columns.size(), 2u + 10u + 1u);
   EXPECT_EQ(t.columns[2], "bowl→plate");
   EXPECT_EQ(t.columns[4], "bowl×3");
@@ -75,10 +75,10 @@ TEST(SuccessTable, Table1RowsColumnsAndAverage) {
   EXPECT_DOUBLE_EQ(*t.rows[1].back().value, 62.5);
   EXPECT_TRUE(t.rows[0][2].is_missing);
   EXPECT_DOUBLE_EQ(*t.rows[0].back().value, 0.0);
-  const auto tiered = success_table(summarize(sample()), table1_layout(), SuccessMetric::kTieredSuccess);
+  const auto tiered = success_table(summarize(sample_summary_episodes()), table1_layout(), SuccessMetric::kTieredSuccess);
   EXPECT_NEAR(*tiered.rows[1][4].value, 100.0 * 10.0 / 12.0, 1e-12);
   // Table 2 has none of these tasks: no rows.
-  EXPECT_TRUE(success_table(summarize(sample()), table2_layout(), SuccessMetric::kSuccessRate).rows.empty());
+  EXPECT_TRUE(success_table(summarize(sample_summary_episodes()), table2_layout(), SuccessMetric::kSuccessRate).rows.empty());
   EXPECT_EQ(table2_layout().tasks.size(), 5u);
 }
 
@@ -86,7 +86,7 @@ TEST(SuccessTable, LayoutOverridesAndDetail) {
   EXPECT_THROW(table2_layout({"a", "b"}), Error);
   auto cfg = core::Config::from_string("[eval]\ntable2_tasks = [\"a\", \"b\", \"c\", \"d\", \"e\"]\n", "test");
   EXPECT_EQ(table2_layout(cfg).tasks[4], "e");
-  const auto d = task_detail_table(summarize(sample()));
+  const auto d = task_detail_table(summarize(sample_summary_episodes()));
   ASSERT_EQ(d.rows.size(), 3u);
   EXPECT_EQ(d.columns.size(), 8u + all_end_reasons().size());
   EXPECT_DOUBLE_EQ(*d.rows[2][4].value, 75.0);

@@ -7,7 +7,7 @@
 namespace mvam::eval {
 namespace {
 
-Table sample() {
+Table sample_table() {
   Table t;
   t.title = "demo";
   t.columns = {"variant", "a|b", "Avg."};
@@ -18,7 +18,7 @@ Table sample() {
 }
 
 TEST(Table, MarkdownCsvJson) {
-  const auto t = sample();
+  const auto t = sample_table();
   const std::string md = to_markdown(t);
   EXPECT_NE(md.find("### demo"), std::string::npos);
   EXPECT_NE(md.find("| variant | a\\|b | Avg. |"), std::string::npos) << md;
@@ -35,10 +35,10 @@ TEST(Table, MarkdownCsvJson) {
 
 TEST(Table, WriteReadAndValidate) {
   test::TempDir dir;
-  write_table(sample(), dir.path(), "t");
+  write_table(sample_table(), dir.path(), "t");
   EXPECT_EQ(read_table_json(dir.file("t.json")).title, "demo");
-  EXPECT_EQ(core::read_file(dir.file("t.csv")), to_csv(sample()));
-  auto bad = sample();
+  EXPECT_EQ(core::read_file(dir.file("t.csv")), to_csv(sample_table()));
+  auto bad = sample_table();
   bad.rows[0].pop_back();
   EXPECT_THROW(to_markdown(bad), Error);
   EXPECT_THROW(table_from_json("{}", "x"), Error);
