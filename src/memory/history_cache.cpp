@@ -84,6 +84,14 @@ HistoryBatch add_embedding_noise(const HistoryBatch& batch, double sigma, c10::o
   return out;
 }
 
+HistoryBatch training_history(const std::vector<at::Tensor>& histories, const HistoryOptions& options, bool training,
+                              c10::optional<at::Generator> generator) {
+  options.validate();
+  HistoryBatch batch = pad_histories(histories, options.t_max(), options.overflow());
+  // Embedding noise is a training-time augmentation only.
+  return training ? add_embedding_noise(batch, options.sigma_clip(), generator) : batch;
+}
+
 HistoryBatch shuffle_history(const HistoryBatch& batch, c10::optional<at::Generator> generator) {
   HistoryBatch out = batch;
   out.embeddings = batch.embeddings.clone();

@@ -12,6 +12,10 @@ namespace {
 
 using Idx = std::vector<int64_t>;
 
+double max_diff_valid(const HistoryBatch& a, const HistoryBatch& b) {
+  return (a.embeddings - b.embeddings).abs().max().item<double>();
+}
+
 TEST(HistoryCache, SelectFramesPolicies) {
   EXPECT_EQ(select_frames(3, 5, OverflowPolicy::kKeepFirstRecent), (Idx{0, 1, 2}));
   EXPECT_EQ(select_frames(0, 5, OverflowPolicy::kUniform), Idx{});
@@ -82,6 +86,18 @@ TEST(HistoryCache, NoiseOnlyOnValidEntries) {
   const double sd = noisy.embeddings[0].std().item<double>();
   EXPECT_NEAR(sd, 0.1, 0.005);
   EXPECT_TRUE(torch::equal(add_embedding_noise(batch, 0.0).embeddings, batch.embeddings));
+}
+
+TEST(HistoryCache, TrainingHistoryPadsAndNoisesOnlyInTraining) {
+  const auto o = HistoryOptions().d_clip(4).t_max(5).sigma_clip(0.5);
+  const std::vector<at::Tensor> h{torch::ones({8, 4}), torch::ones({2, 4})};
+  const auto eval = training_history(h, o, /*training=*/false);
+  EXPECT_EQ(eval.embeddings.sizes(), (std::vector<int64_t>{2, 5, 1, 4}));
+  EXPECT_TRUE(torch::equal(eval.frame_index[0], torch::tensor({0, 4, 5, 6, 7}, torch::kLong)));
+  EXPECT_EQ(eval.embeddings.sum().item<float>(), 7 * 4.0f);
+  const auto train = training_history(h, o, /*training=*/true);
+  EXPECT_GT(max_diff_valid(train, eval), 0.0);
+  EXPECT_EQ(train.embeddings[1].narrow(0, 2, 3).abs().sum().item<float>(), 0.0f);
 }
 
 TEST(HistoryCache, ShufflePermutesValidEntriesOnly) {

@@ -51,6 +51,11 @@ HistoryBatch pad_histories(const std::vector<at::Tensor>& histories, int64_t len
 HistoryBatch add_embedding_noise(const HistoryBatch& batch, double sigma,
                                  c10::optional<at::Generator> generator = c10::nullopt);
 
+/// The training path in one call: pad_histories(histories, options.t_max(), options.overflow()), then, only when
+/// `training` is true, add_embedding_noise(..., options.sigma_clip()).
+HistoryBatch training_history(const std::vector<at::Tensor>& histories, const HistoryOptions& options, bool training,
+                              c10::optional<at::Generator> generator = c10::nullopt);
+
 /// Shuffled-memory control: permutes the valid entries of each row (the embeddings move; each slot keeps its
 /// frame_index and mask), so content and temporal position are decoupled.
 HistoryBatch shuffle_history(const HistoryBatch& batch, c10::optional<at::Generator> generator = c10::nullopt);
