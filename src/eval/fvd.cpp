@@ -1,5 +1,6 @@
 #include "memoryvam/eval/fvd.h"
 
+#include <algorithm>
 #include <filesystem>
 
 #include <torch/script.h>
