@@ -6,6 +6,7 @@
 #include <nlohmann/json.hpp>
 
 #include "commands.h"
+#include "memoryvam/backbone/video_backbone.h"
 #include "memoryvam/memory/memory_config.h"
 
 namespace mvam::cli {
@@ -21,6 +22,7 @@ void add_info_command(CLI::App& app) {
     // Each model area appends "<area>.<component>" counts.
     std::vector<std::pair<std::string, int64_t>> counts;
     for (const auto& c : memory::parameter_counts(memory::MemoryConfig::from(cfg))) counts.push_back(c);
+    for (const auto& c : backbone::parameter_counts(cfg)) counts.push_back(c);
     if (*json) {
       nlohmann::json params = nlohmann::json::object();
       for (const auto& [name, n] : counts) params[name] = n;
