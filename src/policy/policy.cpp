@@ -157,7 +157,7 @@ Policy::Prepared Policy::prepare(const std::vector<PolicyObservation>& observati
   if (static_cast<int64_t>(observations.size()) != batch_)
     throw Error("policy: got " + std::to_string(observations.size()) + " observations but reset() was called for " +
                 std::to_string(batch_) + " environment(s)");
-  torch::NoGradGuard no_grad;
+  c10::InferenceMode inference;  // cheaper than NoGradGuard; runtime tensors never need autograd
   Prepared p;
   // Validate and normalise.
   auto t0 = Clock::now();
@@ -195,7 +195,7 @@ BatchPolicyOutput Policy::infer_batch(const std::vector<PolicyObservation>& obse
   const auto t_start = Clock::now();
   BatchPolicyOutput out;
   Prepared p = prepare(observations, instructions, out.timing);
-  torch::NoGradGuard no_grad;
+  c10::InferenceMode inference;
   const int64_t B = batch_;
 
   // G of everything observed so far (all-false when memory is off).

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <ctime>
 #include <functional>
 #include <vector>
 
@@ -68,9 +69,12 @@ PolicyBenchResult bench_policy(const core::Config& cfg, const PolicyBenchOptions
   policy.reset(B);
   for (int64_t i = 0; i < options.warmup; ++i) policy.infer_batch(observations(i, B, side, P), instr);
   std::vector<std::vector<double>> stage(8);
-  std::vector<double> totals;
+  std::vector<double> totals, cpu;
   for (int64_t i = 0; i < options.calls; ++i) {
-    const StageTiming t = policy.infer_batch(observations(options.warmup + i, B, side, P), instr).timing;
+    const auto obs = observations(options.warmup + i, B, side, P);
+    const std::clock_t c0 = std::clock();
+    const StageTiming t = policy.infer_batch(obs, instr).timing;
+    cpu.push_back(1000.0 * static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC);
     const double v[8] = {t.preprocess_ms, t.frame_encoder_ms, t.memory_ms, t.backbone_ms,
                          t.action_ms,     t.gate_ms,          t.postprocess_ms, t.total_ms};
     for (int k = 0; k < 8; ++k) stage[k].push_back(v[k]);
@@ -86,18 +90,22 @@ PolicyBenchResult bench_policy(const core::Config& cfg, const PolicyBenchOptions
   m.postprocess_ms = median(stage[6]);
   m.total_ms = median(stage[7]);
   r.p90_call_ms = quantile(totals, 0.9);
+  r.median_call_cpu_ms = median(cpu);
 
   // A chunked episode: replan every n steps, observe in between.
   ActionChunker chunker(policy, B, options.episode_steps, 0);
   std::vector<double> observe_ms;
   const auto t0 = std::chrono::steady_clock::now();
+  const std::clock_t c0 = std::clock();
   while (!chunker.all_done()) {
     const ChunkStep s = chunker.step(observations(chunker.steps(), B, side, P), instr);
     if (s.replanned) ++r.episode_replans;
     else observe_ms.push_back(s.timing.total_ms);
   }
   const double wall = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  const double cpu_total = 1000.0 * static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC;
   r.episode_steps = chunker.steps();
+  r.cpu_ms_per_action = cpu_total / static_cast<double>(r.episode_steps);
   r.ms_per_action = wall / static_cast<double>(r.episode_steps);
   r.median_observe_ms = median(observe_ms);
   return r;

@@ -30,10 +30,15 @@ struct PolicyBenchResult {
   /// Median per stage over the timed calls (each stage's own median; total_ms is the median total).
   StageTiming median_call;
   double p90_call_ms = 0;
+  /// Median process CPU time of one infer() call (less sensitive than wall time to other jobs on a shared
+  /// machine; equals wall time for one uncontended thread).
+  double median_call_cpu_ms = 0;
   /// Median of observe-only steps (frame encoder + memory append).
   double median_observe_ms = 0;
   /// Wall time of the chunked episode divided by its executed actions (per environment step).
   double ms_per_action = 0;
+  /// Process CPU time of the chunked episode per executed action.
+  double cpu_ms_per_action = 0;
   int64_t episode_steps = 0, episode_replans = 0;
 };
 
