@@ -25,12 +25,13 @@ namespace fs = std::filesystem;
 namespace {
 
 // HDF5 prints its whole error stack to stderr by default; every failure here becomes one mvam::Error instead.
+// Debian's build is thread-safe, which makes the error-stack setting per thread: silence each calling thread.
 void silence_hdf5() {
-  static std::once_flag once;
-  std::call_once(once, [] {
-    H5open();
-    H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
-  });
+  thread_local bool silenced = false;
+  if (silenced) return;
+  H5open();
+  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+  silenced = true;
 }
 
 // An owned HDF5 identifier, closed with the matching H5?close function.
@@ -281,6 +282,7 @@ DatasetWriter::~DatasetWriter() {
 }
 
 void DatasetWriter::write(const Episode& ep) {
+  silence_hdf5();
   if (closed_) throw Error(path_ + ": write() after close()");
   ep.validate();
   if (ep.length() == 0) throw Error(path_ + ": episode of task " + ep.task + " has no steps; nothing to write");
@@ -323,6 +325,7 @@ void DatasetWriter::write(const Episode& ep) {
 
 void DatasetWriter::close() {
   if (closed_) return;
+  silence_hdf5();
   // LIBERO's data-group attributes: sample totals and the JSON blobs its loaders read.
   const std::string where = path_ + ": data";
   const hid_t g = h_->data.get();
@@ -408,6 +411,7 @@ Episode DatasetReader::read(int64_t index, const ReadOptions& options) const {
 }
 
 Episode DatasetReader::read(const std::string& demo_name, const ReadOptions& options) const {
+  silence_hdf5();
   const std::string where = "data/" + demo_name;
   if (!has_link(h_->data.get(), demo_name)) throw Error(path_ + ": missing key " + where);
   Hid demo(ok(H5Gopen2(h_->data.get(), demo_name.c_str(), H5P_DEFAULT), path_ + ": cannot open " + where + " (corrupt?)"),

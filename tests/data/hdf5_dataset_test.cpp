@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <fstream>
 #include <random>
+#include <thread>
 
 #include "memoryvam/core/error.h"
 #include "memoryvam/data/episode.h"
@@ -260,6 +261,21 @@ TEST(Hdf5Dataset, TruncatedOrGarbageFileIsAClearError) {
       EXPECT_EQ(msg.find('\n'), std::string::npos) << msg;
     }
   }
+  // On another thread too (HDF5's error-stack setting is per thread) the error is ours alone: nothing on stderr.
+  const std::string cut = dir.file("cut.hdf5");
+  std::ofstream(cut, std::ios::binary).write(bytes.data(), static_cast<std::streamsize>(bytes.size() * 0.6));
+  bool threw = false;
+  ::testing::internal::CaptureStderr();
+  std::thread([&] {
+    try {
+      read_dataset(cut);
+    } catch (const Error&) {
+      threw = true;
+    }
+  }).join();
+  const std::string printed = ::testing::internal::GetCapturedStderr();
+  EXPECT_TRUE(threw);
+  EXPECT_EQ(printed, "");
   // Not HDF5 at all, and no file.
   std::ofstream(dir.file("junk.hdf5")) << "this is not an hdf5 file";
   EXPECT_THROW(DatasetReader(dir.file("junk.hdf5")), Error);
