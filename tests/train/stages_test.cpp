@@ -6,6 +6,7 @@
 #include "memoryvam/backbone/frame_encoder.h"
 #include "memoryvam/core/checkpoint.h"
 #include "memoryvam/core/config.h"
+#include "memoryvam/core/error.h"
 #include "memoryvam/core/module_io.h"
 #include "memoryvam/core/safetensors.h"
 #include "memoryvam/core/seed.h"
@@ -204,7 +205,9 @@ TEST_F(TrainStages, Stage1WarmStartsTheMemoryModelFromTheMemorylessRun) {
       std::string text_key = k;
       text_key.replace(text_key.find("to_k_mem"), 8, "to_k");
       ASSERT_TRUE(state.count(text_key)) << text_key;
-      EXPECT_TRUE(torch::equal(v, state.at(text_key))) << k;
+      const at::Tensor& text = state.at(text_key);
+      const int64_t cols = std::min(v.size(1), text.size(1));  // the first min(d, D_text) columns are copied
+      EXPECT_TRUE(torch::equal(v.narrow(1, 0, cols), text.narrow(1, 0, cols))) << k;
     }
 }
 
