@@ -69,6 +69,7 @@ CollectSummary collect_demonstrations(const std::string& task, const std::string
   CollectSummary s;
   core::Progress bar("collect " + spec.name, o.episodes, "ep");
   const auto start = std::chrono::steady_clock::now();
+  data::Episode last;
   while (writer.num_demos() < o.episodes) {
     if (s.attempts >= max_attempts)
       throw Error(fmt::format("collect {}: the expert failed {} of {} episodes; giving up (fix the expert or keep "
@@ -84,11 +85,17 @@ CollectSummary collect_demonstrations(const std::string& task, const std::string
     }
     s.steps += ep.length();
     writer.write(ep);
+    last = std::move(ep);
     bar.update(1, fmt::format("expert success {}/{}", s.successes, s.attempts));
   }
   writer.close();
   bar.finish();
   s.written = writer.num_demos();
+
+  // Self-check: the last episode must read back from the finished file exactly as it was written.
+  const data::DatasetReader reader(out_path);
+  if (reader.size() != s.written || !data::episodes_equal(reader.read(reader.size() - 1), last))
+    throw Error(out_path + ": read-back check failed: the last episode differs from what was written");
   s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   s.megabytes = static_cast<double>(std::filesystem::file_size(out_path)) / 1e6;
   return s;

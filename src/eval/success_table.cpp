@@ -89,7 +89,7 @@ TableLayout table1_layout(const std::vector<std::string>& tasks) {
 
 TableLayout table2_layout(const std::vector<std::string>& tasks) {
   return make_layout("Table 2: membench analogues of the real-robot tasks",
-                     {"toy_x1", "toy_x3", "toy_x5", "place_return", "shell_game"},
+                     {"toy_pickup_x1", "toy_pickup_x3", "toy_pickup_x5", "place_return", "shell_game"},
                      {"toy pickup ×1", "toy pickup ×3", "toy pickup ×5", "place and return", "shell game"}, tasks,
                      "eval.table2_tasks");
 }

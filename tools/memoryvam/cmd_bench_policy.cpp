@@ -10,13 +10,7 @@
 namespace mvam::cli {
 
 void add_bench_policy_command(CLI::App& app) {
-  // `bench` groups the benchmark subcommands; whichever area registers first creates it.
-  CLI::App* bench = nullptr;
-  for (auto* s : app.get_subcommands([](CLI::App* a) { return a->get_name() == "bench"; })) bench = s;
-  if (bench == nullptr) {
-    bench = app.add_subcommand("bench", "benchmarks");
-    bench->require_subcommand(1);
-  }
+  CLI::App* bench = bench_group(app);
   auto* cmd = bench->add_subcommand("policy", "policy latency per control step by stage, and per action with chunking");
   auto opts = std::make_shared<PresetOptions>();
   auto bo = std::make_shared<policy::PolicyBenchOptions>();

@@ -17,15 +17,21 @@ struct PresetOptions {
   core::Config resolve() const;
 };
 
+/// The `bench` group every benchmark subcommand hangs under (created on first use).
+CLI::App* bench_group(CLI::App& app);
+
 void add_doctor_command(CLI::App& app);
 void add_info_command(CLI::App& app);
-/// `bench memory` (creates the `bench` group when it does not exist yet).
-void add_bench_memory_command(CLI::App& app);
+void add_demo_command(CLI::App& app);
+void add_reproduce_command(CLI::App& app);
+void add_eval_command(CLI::App& app);
+/// `bench policy` (creates the `bench` group when it does not exist yet).
+void add_bench_policy_command(CLI::App& app);
 void add_collect_command(CLI::App& app);
 void add_render_command(CLI::App& app);
 void add_tasks_command(CLI::App& app);
-/// `bench policy` (creates the `bench` group when it does not exist yet).
-void add_bench_policy_command(CLI::App& app);
+/// `bench memory` (creates the `bench` group when it does not exist yet).
+void add_bench_memory_command(CLI::App& app);
 /// `train autoencoder|stage1|stage2`.
 void add_train_command(CLI::App& app);
 void add_embed_command(CLI::App& app);

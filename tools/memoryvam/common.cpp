@@ -14,4 +14,11 @@ core::Config PresetOptions::resolve() const {
   return cfg;
 }
 
+CLI::App* bench_group(CLI::App& app) {
+  for (auto* s : app.get_subcommands([](CLI::App* a) { return a->get_name() == "bench"; })) return s;
+  auto* bench = app.add_subcommand("bench", "benchmarks");
+  bench->require_subcommand(1);
+  return bench;
+}
+
 }  // namespace mvam::cli

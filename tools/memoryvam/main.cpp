@@ -14,13 +14,16 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   mvam::cli::add_doctor_command(app);
   mvam::cli::add_info_command(app);
-  mvam::cli::add_bench_memory_command(app);
-  mvam::cli::add_collect_command(app);
-  mvam::cli::add_render_command(app);
+  mvam::cli::add_demo_command(app);
+  mvam::cli::add_reproduce_command(app);
+  mvam::cli::add_eval_command(app);
   mvam::cli::add_train_command(app);
   mvam::cli::add_embed_command(app);
-  mvam::cli::add_tasks_command(app);
   mvam::cli::add_bench_policy_command(app);
+  mvam::cli::add_collect_command(app);
+  mvam::cli::add_render_command(app);
+  mvam::cli::add_tasks_command(app);
+  mvam::cli::add_bench_memory_command(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

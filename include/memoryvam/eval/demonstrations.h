@@ -28,8 +28,9 @@ struct CollectSummary {
   double expert_success_rate() const { return attempts ? double(successes) / double(attempts) : 0.0; }
 };
 
-/// Collects into `out_path` (written under a temporary name, renamed when complete). Throws mvam::Error for an
-/// unknown task or when the expert fails more than half of 2·episodes + 10 attempts.
+/// Collects into `out_path` (written under a temporary name, renamed when complete), then re-reads the last
+/// episode and checks it equals what was written. Throws mvam::Error for an unknown task, when the expert fails
+/// so often that 2·episodes + 10 attempts do not yield enough successes, or when the read-back check fails.
 CollectSummary collect_demonstrations(const std::string& task, const std::string& out_path, const CollectOptions& options);
 
 }  // namespace mvam::eval
