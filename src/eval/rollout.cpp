@@ -83,9 +83,10 @@ void run_batch(policy::Policy& policy, const std::string& task, const RolloutOpt
     for (int64_t b = 0; b < n; ++b) {
       if (finished[b]) continue;
       auto& r = res[b];
-      // The gate (or the policy's step limit) stops the episode before this step's action.
-      if (step.reason[b] != policy::StopReason::kRunning) {
-        r.end_reason = step.reason[b] == policy::StopReason::kGate ? EndReason::kGate : EndReason::kTMax;
+      // The gate stops the episode before this step's action; the step budget after it (the chunker marks the
+      // step that reaches t_max, whose action is still executed).
+      if (step.reason[b] == policy::StopReason::kGate) {
+        r.end_reason = EndReason::kGate;
         finished[b] = true;
         continue;
       }
@@ -102,6 +103,9 @@ void run_batch(policy::Policy& policy, const std::string& task, const RolloutOpt
       if (frames) kept[b].push_back(to_policy_observation(s.obs).agentview_rgb);
       if (s.done) {
         r.end_reason = env_end_reason(s.end_reason);
+        finished[b] = true;
+      } else if (step.reason[b] == policy::StopReason::kMaxSteps) {
+        r.end_reason = EndReason::kTMax;
         finished[b] = true;
       }
     }

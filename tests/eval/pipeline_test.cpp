@@ -17,12 +17,17 @@ namespace {
 namespace fs = std::filesystem;
 using mvam::core::Config;
 
-mvam::policy::Policy tiny_policy(const std::string& task) {
-  return mvam::policy::Policy::from_config(Config::load_preset("tiny"), {mvam::sim::find_task(task).instruction});
+// A freshly initialised tiny policy whose Cue Gate is biased shut (q ≈ 0) or open (q ≈ 1).
+mvam::policy::Policy tiny_policy(const std::string& task, double gate_bias) {
+  torch::manual_seed(0);
+  auto policy = mvam::policy::Policy::from_config(Config::load_preset("tiny"), {mvam::sim::find_task(task).instruction});
+  torch::NoGradGuard g;
+  policy.model()->cue_gate->fc2->bias.fill_(gate_bias);
+  return policy;
 }
 
 TEST(Rollout, PolicyDrivesATaskInLockstep) {
-  auto policy = tiny_policy("bowl_plate");
+  auto policy = tiny_policy("bowl_plate", -50.0);
   mvam::eval::RolloutOptions o;
   o.episodes = 3;
   o.num_envs = 2;  // two lockstep batches: 2 + 1
@@ -34,8 +39,10 @@ TEST(Rollout, PolicyDrivesATaskInLockstep) {
   for (size_t i = 0; i < r.size(); ++i) {
     EXPECT_EQ(r[i].seed, o.seed_base + static_cast<int64_t>(i));
     EXPECT_EQ(r[i].task, "bowl_plate");
-    EXPECT_GT(r[i].steps, 0);
-    EXPECT_LE(r[i].steps, 12);
+    // The gate never fires, so every episode runs to the step limit.
+    EXPECT_EQ(r[i].steps, 12);
+    EXPECT_EQ(r[i].end_reason, mvam::eval::EndReason::kTMax);
+    EXPECT_GE(r[i].gate_trace.size(), 12u);
     EXPECT_EQ(frames[i].size(0), r[i].steps + 1);  // the reset frame plus one per executed action
     EXPECT_EQ(frames[i].size(3), 3);
     EXPECT_NO_THROW(r[i].validate());
@@ -43,13 +50,8 @@ TEST(Rollout, PolicyDrivesATaskInLockstep) {
 }
 
 TEST(Rollout, GateStopsTheEpisode) {
-  auto policy = tiny_policy("bowl_plate");
-  ASSERT_TRUE(policy.model()->cue_gate);
-  {
-    // A gate biased to q ≈ 1 must end every episode at its first decision, before any action.
-    torch::NoGradGuard g;
-    policy.model()->cue_gate->fc2->bias.fill_(50.0);
-  }
+  // A gate biased to q ≈ 1 must end every episode at its first decision, before any action.
+  auto policy = tiny_policy("bowl_plate", 50.0);
   mvam::eval::RolloutOptions o;
   o.episodes = 2;
   o.max_steps = 30;
