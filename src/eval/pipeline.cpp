@@ -284,10 +284,10 @@ PipelineResult run_pipeline(const core::Config& base_cfg, const PipelinePlan& pl
   core::make_dirs(tables);
   core::make_dirs(plots);
   const auto summaries = summarize(all);
-  const TableLayout plan_layout{plan.name + ": success rate (%) per task", plan.tasks, plan.tasks};
+  const TableLayout plan_layout{plan.name + " tasks", plan.tasks, plan.tasks};
   const Table main_table = success_table(summaries, plan_layout, SuccessMetric::kSuccessRate);
   write_table(main_table, tables, "01_success");
-  write_table(success_table(summaries, {plan.name + ": tiered success (%) per task", plan.tasks, plan.tasks},
+  write_table(success_table(summaries, plan_layout,
                             SuccessMetric::kTieredSuccess),
               tables, "02_tiered_success");
   write_table(success_table(summaries, table1_layout(cfg), SuccessMetric::kSuccessRate), tables, "03_table1_success");
