@@ -11,25 +11,14 @@
 #include "memoryvam/core/error.h"
 #include "memoryvam/sim/image_io.h"
 
+#include "support/temp_dir.h"
+
 namespace mvam::sim {
 namespace {
 
 namespace fs = std::filesystem;
 
-// A scratch folder removed at the end of the test (sim tests avoid the libtorch-based fixture header).
-struct ScratchDir {
-  fs::path path;
-  ScratchDir() {
-    std::random_device rd;
-    path = fs::temp_directory_path() / ("mvam_sim_test_" + std::to_string(rd()) + std::to_string(rd()));
-    fs::create_directories(path);
-  }
-  ~ScratchDir() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
-  std::string file(const std::string& n) const { return (path / n).string(); }
-};
+using ScratchDir = mvam::test::TempDir;
 
 Image noise_image(int w, int h, int c, unsigned seed) {
   std::mt19937 rng(seed);

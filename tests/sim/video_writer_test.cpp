@@ -11,24 +11,14 @@
 #include "memoryvam/core/error.h"
 #include "memoryvam/sim/video_writer.h"
 
+#include "support/temp_dir.h"
+
 namespace mvam::sim {
 namespace {
 
 namespace fs = std::filesystem;
 
-struct ScratchDir {
-  fs::path path;
-  ScratchDir() {
-    std::random_device rd;
-    path = fs::temp_directory_path() / ("mvam_video_test_" + std::to_string(rd()) + std::to_string(rd()));
-    fs::create_directories(path);
-  }
-  ~ScratchDir() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
-  std::string file(const std::string& n) const { return (path / n).string(); }
-};
+using ScratchDir = mvam::test::TempDir;
 
 // A smooth moving pattern (video codecs are lossy on noise, near-exact on smooth content).
 Image moving_frame(int w, int h, int t) {
@@ -107,7 +97,7 @@ TEST(VideoWriter, OddSizeAndErrors) {
   // A writer destroyed without close() leaves nothing behind.
   { VideoWriter v(dir.file("dropped.mp4"), 16, 16); v.add_frame(moving_frame(16, 16, 0)); }
   EXPECT_FALSE(fs::exists(dir.file("dropped.mp4")));
-  EXPECT_EQ(std::distance(fs::directory_iterator(dir.path), fs::directory_iterator()), 1);
+  EXPECT_EQ(std::distance(fs::directory_iterator(dir.path()), fs::directory_iterator()), 1);
   // Wrong frame size, unknown codec, missing file.
   VideoWriter v(dir.file("x.mp4"), 16, 16);
   EXPECT_THROW(v.add_frame(moving_frame(8, 8, 0)), Error);

@@ -8,6 +8,8 @@
 
 #include <ATen/ATen.h>
 
+#include "support/temp_dir.h"
+
 namespace mvam::test {
 
 /// Max |a - b| over all elements (both converted to double).
@@ -26,24 +28,5 @@ inline ::testing::AssertionResult all_close(const at::Tensor& a, const at::Tenso
   if (d <= bound) return ::testing::AssertionSuccess() << "max diff " << d;
   return ::testing::AssertionFailure() << "max diff " << d << " > " << bound;
 }
-
-/// A fresh folder under the system temp dir, removed when the object dies.
-class TempDir {
- public:
-  TempDir() {
-    std::random_device rd;
-    path_ = std::filesystem::temp_directory_path() / ("mvam_test_" + std::to_string(rd()) + std::to_string(rd()));
-    std::filesystem::create_directories(path_);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    std::filesystem::remove_all(path_, ec);
-  }
-  std::string path() const { return path_.string(); }
-  std::string file(const std::string& name) const { return (path_ / name).string(); }
-
- private:
-  std::filesystem::path path_;
-};
 
 }  // namespace mvam::test
