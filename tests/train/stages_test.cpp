@@ -265,5 +265,59 @@ TEST_F(TrainStages, Stage2NoneVariantTrainsWithoutMemory) {
   EXPECT_EQ(core::read_safetensors(s.last_checkpoint).tensors.count("model/recap.latents"), 0u);
 }
 
+// Stage 2 of every variant that uses memory, for both backbones: what trains, what stays frozen, and that the
+// checkpoint is a policy that acts. Pathway 1 only: the backbone's memory projections train, the action decoder
+// has no memory input. Pathway 2 only: the backbone has no memory projections at all.
+TEST_F(TrainStages, Stage2TrainsEachMemoryVariantOfBothBackbones) {
+  for (const std::string bb : {"unet", "dit"}) {
+    core::Config c1 = cfg();
+    c1.set("run.backbone=\"" + bb + "\"");
+    const std::string s1 = dir_->file("s1_variants_" + bb);
+    run_stage1(c1, files_, ae_, s1, {});
+    for (const std::string variant : {"pathway1", "pathway2", "full"}) {
+      SCOPED_TRACE(bb + "/" + variant);
+      core::Config c = c1;
+      c.set("run.variant=\"" + variant + "\"");
+      const std::string ckpt = resolve_stage1_checkpoint(s1, c);
+      TrainSummary s = run_stage2(c, files_, ckpt, dir_->file("s2_" + bb + "_" + variant), {});
+      EXPECT_EQ(s.end_step, 4);
+      auto before = core::read_safetensors(ckpt).tensors;
+      auto after = core::read_safetensors(s.last_checkpoint).tensors;
+      const bool pathway1 = variant != "pathway2";
+      int frozen = 0, moved_mem = 0, mem_tensors = 0;
+      for (const auto& [k, v] : after) {
+        if (k.rfind("model/backbone.", 0) != 0) continue;
+        const bool mem = k.find("_mem") != std::string::npos || k.find("mem_proj") != std::string::npos;
+        mem_tensors += mem;
+        if (mem) {
+          moved_mem += before.count(k) && !torch::equal(v, before.at(k));
+        } else {
+          ASSERT_TRUE(before.count(k)) << k;
+          EXPECT_TRUE(torch::equal(v, before.at(k))) << k << " changed in Stage 2";
+          ++frozen;
+        }
+      }
+      EXPECT_GT(frozen, 10);
+      EXPECT_EQ(mem_tensors > 0, pathway1);
+      EXPECT_EQ(moved_mem > 0, pathway1);
+      EXPECT_FALSE(torch::equal(before.at("model/recap.latents"), after.at("model/recap.latents")));
+      // The action decoder reads G exactly when Pathway 2 is on.
+      policy::Policy p = policy::Policy::load(s.last_checkpoint);
+      const bool pathway2 = variant != "pathway1";
+      if (bb == "unet") EXPECT_EQ(p.model()->action_head->options.use_memory(), pathway2);
+      else EXPECT_EQ(p.model()->action_transformer->options.use_memory(), pathway2);
+      p.reset();
+      policy::PolicyObservation obs;
+      obs.agentview_rgb = data::read_dataset(files_[0])[0].agentview_rgb[0];
+      obs.proprio = at::zeros({p.processor().options().proprio_dim()});
+      auto a = p.infer(obs, "move the block down");
+      EXPECT_EQ(a.actions.sizes(), (at::IntArrayRef{p.horizon(), 7}));
+      EXPECT_TRUE(torch::isfinite(a.actions).all().item<bool>());
+      EXPECT_GE(a.completion, 0.0);
+      EXPECT_LE(a.completion, 1.0);
+    }
+  }
+}
+
 }  // namespace
 }  // namespace mvam::train

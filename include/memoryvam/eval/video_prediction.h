@@ -1,0 +1,96 @@
+#pragma once
+// Held-out video prediction (paper Sec. 4, Table 3a-style): how well a Stage 1 model predicts the frames that
+// follow a context window, with or without episodic memory.
+//
+//   mvam::train::Stage1Model model(cfg);  mvam::core::load_checkpoint(path, *model);
+//   auto clips = mvam::eval::load_prediction_clips({"heldout/bowl_x3.hdf5"}, model->backbone->video_shape(), opts,
+//                                                  model->autoencoder, *mvam::backbone::make_frame_encoder(cfg));
+//   auto r = mvam::eval::evaluate_video_prediction(*model, clips, opts);
+//   for (auto& row : r.rows) ...;     // one row per task and rollout length (1, 2, 4, 8 chunks of H_v frames)
+//
+// For each held-out demo, `windows_per_demo` start steps t are spread evenly over the steps that leave room for
+// the longest rollout. The model sees the r context frames ending at t, the instruction and, when it has memory,
+// the history x_0..x_t (no noise). It samples the longest rollout once (iterative prediction: every chunk is fed
+// back as context); the first n chunks give the n-chunk result. The memory G stays the one built at t during the
+// rollout (generated frames are not embedded). Errors are against the real frames:
+//   latent_mse   mean squared error of the predicted latents vs the autoencoder latents of the true frames,
+//                over all predicted frames up to that length;
+//   ssim, psnr   of the last predicted frame, decoded to RGB in [0, 1], vs the true frame at the autoencoder's size.
+#include <cstdint>
+#include <map>
+#include <string>
+#include <vector>
+
+#include <ATen/core/Tensor.h>
+#include <torch/arg.h>
+
+#include "memoryvam/backbone/frame_encoder.h"
+#include "memoryvam/backbone/image_autoencoder.h"
+#include "memoryvam/eval/table.h"
+#include "memoryvam/train/stage1.h"
+
+namespace mvam::eval {
+
+struct VideoPredictionOptions {
+  /// Rollout lengths in chunks of H_v frames (1 = single-chunk prediction). The largest sets the room needed.
+  TORCH_ARG(std::vector<int64_t>, chunks) = std::vector<int64_t>{1, 2, 4, 8};
+  /// Start steps per held-out demo.
+  TORCH_ARG(int64_t, windows_per_demo) = 2;
+  /// Clips sampled together.
+  TORCH_ARG(int64_t, batch_size) = 8;
+  /// Sampler network evaluations per chunk (0 = the preset's).
+  TORCH_ARG(int64_t, num_steps) = 0;
+  /// Seed of the sampling noise (the same for every model, so models are compared on the same draws).
+  TORCH_ARG(uint64_t, seed) = 0;
+
+ public:
+  void validate() const;
+};
+
+/// Held-out evaluation clips of one backbone geometry, built once and shared by every compared model.
+struct PredictionClips {
+  std::vector<std::string> tasks;         ///< [N] task of each clip
+  std::vector<std::string> instructions;  ///< [N]
+  at::Tensor context;                     ///< [N, r, C, h, w] latents of the context frames (ending at t)
+  at::Tensor future_latents;              ///< [N, L, C, h, w] latents of the L = max(chunks)·H_v true next frames
+  at::Tensor future_frames;               ///< [N, L, 3, S, S] true next frames in [0, 1] at the autoencoder size S
+  std::vector<at::Tensor> histories;      ///< [N] of [t+1, D_clip]: embeddings x_0..x_t of each clip
+  int64_t size() const { return static_cast<int64_t>(tasks.size()); }
+};
+
+/// Reads the demos of `files`, picks the windows and computes their latents (frozen autoencoder) and history
+/// embeddings (frozen frame encoder). `shape` gives r and H_v (the backbone's video_shape()). Throws mvam::Error when no demo is
+/// long enough for the longest rollout.
+PredictionClips load_prediction_clips(const std::vector<std::string>& files, const backbone::VideoShape& shape,
+                                      const VideoPredictionOptions& options, backbone::ImageAutoencoder& autoencoder,
+                                      const backbone::FrameEncoder& encoder);
+
+struct VideoPredictionRow {
+  std::string task;  ///< a task name, or "all"
+  int64_t chunks = 1;
+  int64_t frames = 0;  ///< chunks · H_v
+  int64_t clips = 0;
+  double latent_mse = 0.0;
+  double ssim = 0.0;  ///< mean last-frame SSIM
+  double psnr = 0.0;  ///< mean last-frame PSNR (dB)
+};
+
+struct VideoPredictionResult {
+  bool memory = false;  ///< whether the model read the history (Pathway 1 on)
+  std::vector<VideoPredictionRow> rows;  ///< per task, then "all", for every rollout length
+};
+
+/// Samples every clip's rollout with `model` and scores it. The model's autoencoder decodes the predictions.
+VideoPredictionResult evaluate_video_prediction(train::Stage1ModelImpl& model, const PredictionClips& clips,
+                                                const VideoPredictionOptions& options);
+
+/// One table comparing several models: a row per model label and task, columns per rollout length.
+Table video_prediction_table(const std::vector<std::pair<std::string, VideoPredictionResult>>& results);
+
+/// `memoryvam eval-video`: loads each Stage 1 checkpoint (with the config it carries), scores all of them on the
+/// same held-out clips (built with the first checkpoint's autoencoder and frame encoder; every checkpoint must
+/// share its clip geometry) and returns the comparison table. Labels are "<run.variant>, <step> steps".
+Table compare_video_prediction(const std::vector<std::string>& checkpoints, const std::vector<std::string>& files,
+                               const VideoPredictionOptions& options);
+
+}  // namespace mvam::eval

@@ -1,0 +1,233 @@
+#include "memoryvam/eval/video_prediction.h"
+
+#include <algorithm>
+#include <map>
+
+#include <fmt/format.h>
+#include <torch/torch.h>
+
+#include "memoryvam/core/checkpoint.h"
+#include "memoryvam/core/config.h"
+#include "memoryvam/core/error.h"
+#include "memoryvam/core/progress.h"
+#include "memoryvam/core/shape.h"
+#include "memoryvam/data/hdf5_dataset.h"
+#include "memoryvam/eval/image_metrics.h"
+#include "memoryvam/memory/history_cache.h"
+#include "memoryvam/train/training_data.h"
+
+namespace mvam::eval {
+
+void VideoPredictionOptions::validate() const {
+  if (chunks_.empty()) throw Error("video prediction: give at least one rollout length (chunks)");
+  for (int64_t c : chunks_)
+    if (c < 1) throw Error("video prediction: rollout lengths must be >= 1 chunk, got " + std::to_string(c));
+  if (windows_per_demo_ < 1) throw Error("video prediction: windows_per_demo must be >= 1");
+  if (batch_size_ < 1) throw Error("video prediction: batch_size must be >= 1");
+  if (num_steps_ < 0) throw Error("video prediction: num_steps must be >= 0");
+}
+
+PredictionClips load_prediction_clips(const std::vector<std::string>& files, const backbone::VideoShape& shape,
+                                      const VideoPredictionOptions& options, backbone::ImageAutoencoder& autoencoder,
+                                      const backbone::FrameEncoder& encoder) {
+  options.validate();
+  torch::NoGradGuard no_grad;
+  autoencoder->eval();
+  const int64_t r = shape.context_frames;
+  const int64_t L = *std::max_element(options.chunks().begin(), options.chunks().end()) * shape.future_frames;
+  const int64_t S = autoencoder->options.image_size();
+  PredictionClips clips;
+  std::vector<at::Tensor> ctx, fut_z, fut_x;
+  int64_t too_short = 0;
+  for (const auto& file : train::expand_dataset_paths(files)) {
+    data::DatasetReader reader(file);
+    for (int64_t i = 0; i < reader.size(); ++i) {
+      data::Episode ep = reader.read(i);
+      const int64_t T = ep.length();
+      // Start steps t with r context frames up to t and L true frames after it.
+      const int64_t first = r - 1, last = T - 1 - L;
+      if (last < first) {
+        ++too_short;
+        continue;
+      }
+      const at::Tensor frames = train::frames_for_autoencoder(ep.agentview_rgb, S);  // [T, 3, S, S] in [-1, 1]
+      std::vector<at::Tensor> z_parts;
+      for (int64_t s = 0; s < T; s += 32) z_parts.push_back(autoencoder->to_latents(frames.narrow(0, s, std::min<int64_t>(32, T - s))));
+      const at::Tensor z = at::cat(z_parts, 0);        // [T, C, h, w]
+      const at::Tensor x = encoder.encode(ep.agentview_rgb).to(at::kFloat);  // [T, D_clip]
+      const int64_t n = options.windows_per_demo();
+      for (int64_t k = 0; k < n; ++k) {
+        // Evenly spread, both ends included when there are two or more windows.
+        const int64_t t = n == 1 ? (first + last) / 2 : first + (last - first) * k / (n - 1);
+        ctx.push_back(z.narrow(0, t - r + 1, r));
+        fut_z.push_back(z.narrow(0, t + 1, L));
+        fut_x.push_back(frames.narrow(0, t + 1, L).add(1.0).div(2.0));
+        clips.histories.push_back(x.narrow(0, 0, t + 1).contiguous());
+        clips.tasks.push_back(ep.task);
+        clips.instructions.push_back(ep.instruction);
+      }
+    }
+  }
+  if (ctx.empty())
+    throw Error(fmt::format("video prediction: none of the {} demo(s) has the {} + {} frames a {}-frame rollout needs; "
+                            "use shorter rollouts (fewer chunks)", too_short, r, L, L));
+  clips.context = at::stack(ctx);
+  clips.future_latents = at::stack(fut_z);
+  clips.future_frames = at::stack(fut_x);
+  return clips;
+}
+
+namespace {
+
+// Per-clip scores at one rollout length.
+struct ClipScores {
+  at::Tensor mse, ssim, psnr;  // [N] each
+};
+
+}  // namespace
+
+VideoPredictionResult evaluate_video_prediction(train::Stage1ModelImpl& model, const PredictionClips& clips,
+                                                const VideoPredictionOptions& options) {
+  options.validate();
+  torch::NoGradGuard no_grad;
+  model.eval();
+  const backbone::VideoShape vs = model.backbone->video_shape();
+  const int64_t N = clips.size(), H = vs.future_frames;
+  const int64_t max_chunks = *std::max_element(options.chunks().begin(), options.chunks().end());
+  if (clips.future_latents.size(1) < max_chunks * H)
+    throw Error("video prediction: the clips hold " + std::to_string(clips.future_latents.size(1)) +
+                " future frames but the longest rollout needs " + std::to_string(max_chunks * H));
+  check_shape(clips.context, {N, vs.context_frames, vs.channels, vs.height, vs.width}, "clips.context [N, r, C, h, w]");
+  const bool with_memory = model.memory_config.in_backbone();
+  const memory::HistoryOptions& ho = model.memory_config.history;
+
+  std::map<int64_t, std::vector<at::Tensor>> mse, ssim_v, psnr_v;
+  core::Progress bar("video prediction", N, "clip");
+  for (int64_t s = 0; s < N; s += options.batch_size()) {
+    const int64_t B = std::min(options.batch_size(), N - s);
+    std::vector<std::string> instr(clips.instructions.begin() + s, clips.instructions.begin() + s + B);
+    backbone::TextEncoding text = model.text_encoder->encode(instr);
+    backbone::VideoConditioning cond{text.tokens, text.mask, {}, {}};
+    if (with_memory) {
+      std::vector<at::Tensor> h(clips.histories.begin() + s, clips.histories.begin() + s + B);
+      memory::RecapOutput G = model.recap(memory::pad_histories(h, ho.t_max(), ho.overflow()));
+      cond.memory = G.tokens;
+      cond.memory_mask = G.mask;
+    }
+    backbone::SampleOptions so;
+    so.num_steps = options.num_steps();
+    // The same noise for every model: the seed depends on the batch only.
+    so.seed = options.seed() + static_cast<uint64_t>(s);
+    const at::Tensor pred = model.backbone->rollout(clips.context.narrow(0, s, B), cond, max_chunks, so);  // [B, L, C, h, w]
+    const at::Tensor true_z = clips.future_latents.narrow(0, s, B);
+    for (int64_t c : options.chunks()) {
+      const int64_t n = c * H;
+      mse[c].push_back((pred.narrow(1, 0, n) - true_z.narrow(1, 0, n)).pow(2).mean({1, 2, 3, 4}));
+      // Last predicted frame, decoded, vs the true frame.
+      const at::Tensor rgb = model.autoencoder->from_latents(pred.select(1, n - 1)).add(1.0).div(2.0).clamp(0.0, 1.0);
+      const at::Tensor truth = clips.future_frames.narrow(0, s, B).select(1, n - 1);
+      ssim_v[c].push_back(ssim(rgb, truth));
+      psnr_v[c].push_back(psnr(rgb, truth));
+    }
+    bar.update(B);
+  }
+  bar.finish();
+
+  // Means per task and over all clips.
+  VideoPredictionResult result;
+  result.memory = with_memory;
+  std::vector<std::string> tasks = clips.tasks;
+  std::sort(tasks.begin(), tasks.end());
+  tasks.erase(std::unique(tasks.begin(), tasks.end()), tasks.end());
+  tasks.push_back("all");
+  for (const auto& task : tasks) {
+    std::vector<int64_t> idx;
+    for (int64_t i = 0; i < N; ++i)
+      if (task == "all" || clips.tasks[static_cast<size_t>(i)] == task) idx.push_back(i);
+    const at::Tensor sel = at::tensor(idx, at::kLong);
+    for (int64_t c : options.chunks()) {
+      auto mean_of = [&](std::vector<at::Tensor>& parts) {
+        return at::cat(parts).to(at::kDouble).index_select(0, sel).mean().item<double>();
+      };
+      VideoPredictionRow row;
+      row.task = task;
+      row.chunks = c;
+      row.frames = c * H;
+      row.clips = static_cast<int64_t>(idx.size());
+      row.latent_mse = mean_of(mse[c]);
+      row.ssim = mean_of(ssim_v[c]);
+      row.psnr = mean_of(psnr_v[c]);
+      result.rows.push_back(row);
+    }
+  }
+  return result;
+}
+
+Table video_prediction_table(const std::vector<std::pair<std::string, VideoPredictionResult>>& results) {
+  if (results.empty()) throw Error("video_prediction_table: no results");
+  std::vector<int64_t> frames;
+  for (const auto& row : results.front().second.rows)
+    if (std::find(frames.begin(), frames.end(), row.frames) == frames.end()) frames.push_back(row.frames);
+  Table t;
+  t.title = "Held-out video prediction: latent MSE, last-frame SSIM and PSNR (dB) per rollout length";
+  t.columns = {"model", "memory", "task", "clips"};
+  for (int64_t f : frames)
+    for (const char* m : {"MSE", "SSIM", "PSNR"}) t.columns.push_back(fmt::format("{} @{}", m, f));
+  for (const auto& [label, r] : results) {
+    std::vector<std::string> tasks;
+    for (const auto& row : r.rows)
+      if (std::find(tasks.begin(), tasks.end(), row.task) == tasks.end()) tasks.push_back(row.task);
+    for (const auto& task : tasks) {
+      std::vector<Cell> cells{Cell::text(label), Cell::text(r.memory ? "yes" : "no"), Cell::text(task)};
+      bool counted = false;
+      for (int64_t f : frames) {
+        auto it = std::find_if(r.rows.begin(), r.rows.end(),
+                               [&](const VideoPredictionRow& row) { return row.task == task && row.frames == f; });
+        if (it == r.rows.end()) throw Error("video_prediction_table: " + label + " lacks " + task + " @" + std::to_string(f));
+        if (!counted) {
+          cells.push_back(Cell::integer(it->clips));
+          counted = true;
+        }
+        cells.push_back(Cell::number(it->latent_mse, 4));
+        cells.push_back(Cell::number(it->ssim, 3));
+        cells.push_back(Cell::number(it->psnr, 2));
+      }
+      t.rows.push_back(std::move(cells));
+    }
+  }
+  t.notes.push_back("rollouts of n·H_v frames are iterative (each chunk fed back as context); the memory stays the "
+                    "one built from the history up to the window's last context frame");
+  t.notes.push_back("MSE over all predicted latent frames up to that length; SSIM / PSNR of the last predicted frame, "
+                    "decoded, against the real frame");
+  t.validate();
+  return t;
+}
+
+Table compare_video_prediction(const std::vector<std::string>& checkpoints, const std::vector<std::string>& files,
+                               const VideoPredictionOptions& options) {
+  if (checkpoints.empty()) throw Error("eval-video: give at least one Stage 1 checkpoint (--checkpoint)");
+  std::vector<std::pair<std::string, VideoPredictionResult>> results;
+  PredictionClips clips;
+  backbone::VideoShape shape0;
+  for (size_t i = 0; i < checkpoints.size(); ++i) {
+    const std::string& path = checkpoints[i];
+    const core::CheckpointInfo info = core::read_checkpoint_info(path);
+    const core::Config cfg = core::Config::from_string(info.config_toml, path);
+    train::Stage1Model model(cfg);
+    core::load_checkpoint(path, *model, nullptr, /*restore_rng=*/false);
+    const backbone::VideoShape vs = model->backbone->video_shape();
+    if (i == 0) {
+      shape0 = vs;
+      clips = load_prediction_clips(files, vs, options, model->autoencoder, *backbone::make_frame_encoder(cfg));
+    } else if (vs.context_frames != shape0.context_frames || vs.future_frames != shape0.future_frames ||
+               vs.channels != shape0.channels || vs.height != shape0.height || vs.width != shape0.width) {
+      throw Error(path + ": its clip geometry (r, H_v, latent shape) differs from " + checkpoints[0] +
+                  "'s; compare checkpoints of the same preset");
+    }
+    const std::string label = fmt::format("{}, {} steps", cfg.get_or<std::string>("run.variant", "?"), info.step);
+    results.emplace_back(label, evaluate_video_prediction(*model, clips, options));
+  }
+  return video_prediction_table(results);
+}
+
+}  // namespace mvam::eval
