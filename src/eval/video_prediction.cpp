@@ -1,6 +1,7 @@
 #include "memoryvam/eval/video_prediction.h"
 
 #include <algorithm>
+#include <filesystem>
 #include <map>
 
 #include <fmt/format.h>
@@ -17,6 +18,8 @@
 #include "memoryvam/train/training_data.h"
 
 namespace mvam::eval {
+
+namespace fs = std::filesystem;
 
 void VideoPredictionOptions::validate() const {
   if (chunks_.empty()) throw Error("video prediction: give at least one rollout length (chunks)");
@@ -224,7 +227,10 @@ Table compare_video_prediction(const std::vector<std::string>& checkpoints, cons
       throw Error(path + ": its clip geometry (r, H_v, latent shape) differs from " + checkpoints[0] +
                   "'s; compare checkpoints of the same preset");
     }
-    const std::string label = fmt::format("{}, {} steps", cfg.get_or<std::string>("run.variant", "?"), info.step);
+    // "<variant> <run>/<phase> @<step>": a memory phase's steps come on top of its memoryless warm start.
+    const fs::path run = fs::path(path).parent_path().parent_path();
+    const std::string label = fmt::format("{} {}/{} @{}", cfg.get_or<std::string>("run.variant", "?"),
+                                          run.parent_path().filename().string(), run.filename().string(), info.step);
     results.emplace_back(label, evaluate_video_prediction(*model, clips, options));
   }
   return video_prediction_table(results);

@@ -25,6 +25,8 @@ Stage2Options Stage2Options::from(const core::Config& cfg) {
   o.lambda_eos = cfg.get_or<double>("cue_gate.lambda", o.lambda_eos);
   o.sigma_clip = cfg.get_or<double>("history.sigma_clip", o.sigma_clip);
   o.frame_stride = cfg.get_or<int64_t>("policy.frame_stride", o.frame_stride);
+  o.probe_every = cfg.get_or<int64_t>("stage2.probe_every", o.probe_every);
+  o.probe_windows = cfg.get_or<int64_t>("stage2.probe_windows", o.probe_windows);
   o.optimizer = OptimizerOptions::from(cfg, "stage2");
   o.validate();
   return o;
@@ -36,6 +38,10 @@ void Stage2Options::validate() const {
   if (lambda_eos < 0) throw Error("cue_gate.lambda must be >= 0");
   if (sigma_clip < 0) throw Error("history.sigma_clip must be >= 0");
   if (frame_stride < 1) throw Error("policy.frame_stride must be >= 1");
+  if (probe_every < 0 || probe_windows < 1) throw Error("stage2.probe_every must be >= 0 and stage2.probe_windows >= 1");
+  if (probe_every > 0 && (log_every < 1 || probe_every % log_every != 0))
+    throw Error("stage2.probe_every = " + std::to_string(probe_every) + " must be a multiple of stage2.log_every = " +
+                std::to_string(log_every) + " (probes are logged with the step's metrics)");
   optimizer.validate();
 }
 
@@ -90,6 +96,29 @@ Stage2Task::Stage2Task(policy::PolicyModel model, const TrainingData& data, Stag
                                    .seed(seed)),
       seed_(seed) {
   text_ = model_->text_encoder->encode(data.instructions());
+  // The probe's windows: fixed for the whole run (and across resumes).
+  if (options_.probe_every > 0) {
+    data::WindowSampler probe_sampler(data.lengths(), data::WindowOptions(sampler_.options()).seed(core::derive_seed(seed, "stage2/probe")));
+    probe_windows_ = probe_sampler.sample(0, options_.probe_windows);
+  }
+}
+
+std::map<std::string, double> Stage2Task::probe() {
+  policy::PolicyModelImpl& m = *model_;
+  torch::NoGradGuard no_grad;
+  m.eval();
+  WindowBatch b = data_.batch(probe_windows_, m.memory_config.history, m.horizon(), m.memory_config.gate.w_eos());
+  policy::PolicyBatch pb;
+  pb.context = b.context;
+  pb.text = text_.index_select(b.instruction_ids);
+  pb.memory = m.has_memory() ? m.compress(b.history) : m.no_memory(b.context.size(0));
+  if (m.proprio_dim() > 0) pb.proprio = (b.proprio - m.normalizer->proprio_mean) / m.normalizer->proprio_std;
+  const at::Tensor actions = (b.actions - m.normalizer->action_mean) / m.normalizer->action_std;
+  const uint64_t s = core::derive_seed(seed_, "stage2/probe");
+  const at::Tensor sampled = m.sample_actions(m.features(pb, s), pb, s);
+  m.train();
+  return {{"probe_action_err", (sampled - actions).abs().mean().item<double>()},
+          {"probe_mean_action_err", actions.abs().mean().item<double>()}};
 }
 
 std::vector<ParamGroup> Stage2Task::param_groups() { return freeze_all_except(*model_, model_->stage2_parameters()); }
@@ -122,6 +151,10 @@ StepOutput Stage2Task::compute_loss(int64_t step) {
     out.metrics["eos"] = eos.item<double>();
   }
   out.samples = options_.batch_size;
+  if (options_.probe_every > 0 && (step + 1) % options_.probe_every == 0) {
+    const auto p = probe();
+    out.metrics.insert(p.begin(), p.end());
+  }
   return out;
 }
 

@@ -1,5 +1,8 @@
 // Autoencoder, embedding cache, Stage 1 and Stage 2 on the tiny preset and a synthetic two-task dataset.
 #include <filesystem>
+#include <fstream>
+
+#include <nlohmann/json.hpp>
 
 #include <torch/torch.h>
 
@@ -263,6 +266,29 @@ TEST_F(TrainStages, Stage2NoneVariantTrainsWithoutMemory) {
   TrainSummary s = run_stage2(c, files_, ckpt, dir_->file("s2_none"), {});
   EXPECT_EQ(s.end_step, 4);
   EXPECT_EQ(core::read_safetensors(s.last_checkpoint).tensors.count("model/recap.latents"), 0u);
+}
+
+// The probe logs the sampled-action error on fixed windows with the step's metrics, and a probe interval that
+// would never be logged is refused.
+TEST_F(TrainStages, Stage2ProbeLogsTheSampledActionError) {
+  const std::string s1 = dir_->file("s1_probe");
+  run_stage1(cfg(), files_, ae_, s1, {});
+  const std::string out = dir_->file("s2_probe");
+  run_stage2(cfg(), files_, resolve_stage1_checkpoint(s1, cfg()), out, {});  // tiny: probe_every = 2, log_every = 1
+  std::ifstream in(out + "/metrics.jsonl");
+  std::string line;
+  std::vector<nlohmann::json> lines;
+  while (std::getline(in, line)) lines.push_back(nlohmann::json::parse(line));
+  ASSERT_EQ(lines.size(), 4u);
+  EXPECT_FALSE(lines[0].contains("probe_action_err"));
+  ASSERT_TRUE(lines[1].contains("probe_action_err"));
+  ASSERT_TRUE(lines[3].contains("probe_action_err"));
+  EXPECT_GT(lines[1]["probe_action_err"].get<double>(), 0.0);
+  // The baseline is a property of the fixed windows: the same at every probe.
+  EXPECT_EQ(lines[1]["probe_mean_action_err"].get<double>(), lines[3]["probe_mean_action_err"].get<double>());
+  core::Config bad = cfg();
+  bad.set("stage2.log_every=3");
+  EXPECT_THROW(Stage2Options::from(bad), mvam::Error);
 }
 
 // Stage 2 of every variant that uses memory, for both backbones: what trains, what stays frozen, and that the

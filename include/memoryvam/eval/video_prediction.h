@@ -89,7 +89,8 @@ Table video_prediction_table(const std::vector<std::pair<std::string, VideoPredi
 
 /// `memoryvam eval-video`: loads each Stage 1 checkpoint (with the config it carries), scores all of them on the
 /// same held-out clips (built with the first checkpoint's autoencoder and frame encoder; every checkpoint must
-/// share its clip geometry) and returns the comparison table. Labels are "<run.variant>, <step> steps".
+/// share its clip geometry) and returns the comparison table. Labels are "<run.variant> <run folder>/<phase folder> @<step>"
+/// (a memory phase's steps come on top of the memoryless steps it was warm-started from).
 Table compare_video_prediction(const std::vector<std::string>& checkpoints, const std::vector<std::string>& files,
                                const VideoPredictionOptions& options);
 

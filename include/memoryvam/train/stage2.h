@@ -12,6 +12,7 @@
 //   auto r = mvam::train::run_stage2(cfg, files, "runs/s1/memory/checkpoints/step_00001000.safetensors",
 //                                    "runs/s2_full", {});
 #include <cstdint>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -33,6 +34,12 @@ struct Stage2Options {
   double lambda_eos = 0.1;   ///< cue_gate.lambda
   double sigma_clip = 0.1;   ///< history.sigma_clip
   int64_t frame_stride = 1;  ///< policy.frame_stride
+  /// Every probe_every steps (0: never), sample action chunks for a fixed set of probe_windows training windows
+  /// and log their mean |â − a| in normalised units ("probe_action_err") next to that of always predicting the
+  /// dataset's mean action ("probe_mean_action_err"). The diffusion loss alone does not show whether the decoder
+  /// uses its conditioning; this does. Must be a multiple of log_every.
+  int64_t probe_every = 0;
+  int64_t probe_windows = 32;
   OptimizerOptions optimizer;  ///< lr 1e-4 in the paper preset
   static Stage2Options from(const core::Config& cfg);
   void validate() const;
@@ -51,6 +58,8 @@ class Stage2Task : public TrainTask {
   StepOutput compute_loss(int64_t step) override;
   std::string state_json() const override;
   policy::PolicyModel& model() { return model_; }
+  /// The probe (see Stage2Options::probe_every): {"probe_action_err", "probe_mean_action_err"}.
+  std::map<std::string, double> probe();
 
  private:
   policy::PolicyModel model_;
@@ -59,6 +68,7 @@ class Stage2Task : public TrainTask {
   data::WindowSampler sampler_;
   backbone::TextEncoding text_;
   uint64_t seed_;
+  std::vector<data::Window> probe_windows_;
 };
 
 /// Writes the dataset's action / proprio statistics into the model's normalizer.
