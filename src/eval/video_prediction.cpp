@@ -80,15 +80,6 @@ PredictionClips load_prediction_clips(const std::vector<std::string>& files, con
   return clips;
 }
 
-namespace {
-
-// Per-clip scores at one rollout length.
-struct ClipScores {
-  at::Tensor mse, ssim, psnr;  // [N] each
-};
-
-}  // namespace
-
 VideoPredictionResult evaluate_video_prediction(train::Stage1ModelImpl& model, const PredictionClips& clips,
                                                 const VideoPredictionOptions& options) {
   options.validate();

@@ -17,7 +17,7 @@
 //                over all predicted frames up to that length;
 //   ssim, psnr   of the last predicted frame, decoded to RGB in [0, 1], vs the true frame at the autoencoder's size.
 #include <cstdint>
-#include <map>
+#include <utility>
 #include <string>
 #include <vector>
 
