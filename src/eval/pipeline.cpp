@@ -30,6 +30,8 @@
 #include "memoryvam/sim/task.h"
 #include "memoryvam/train/autoencoder_trainer.h"
 #include "memoryvam/train/embed.h"
+#include "memoryvam/core/seed.h"
+#include "memoryvam/eval/video_prediction.h"
 #include "memoryvam/train/stage1.h"
 #include "memoryvam/train/stage2.h"
 #include "memoryvam/train/trainer.h"
@@ -145,6 +147,7 @@ PipelinePlan PipelinePlan::from(const core::Config& cfg, const std::string& sect
   p.eval_episodes = cfg.get_or<int64_t>(s + "eval_episodes", p.eval_episodes);
   p.recon_ablation = cfg.get_or<bool>(s + "recon_ablation", false);
   p.shuffled_control = cfg.get_or<bool>(s + "shuffled_control", false);
+  p.heldout_demos = cfg.get_or<int64_t>(s + "heldout_demos", 0);
   p.overrides = get_list<std::string>(cfg, s + "overrides", {});
   // Validate the names up front so a typo fails before hours of training.
   for (const auto& t : p.tasks) sim::find_task(t);
@@ -152,8 +155,8 @@ PipelinePlan PipelinePlan::from(const core::Config& cfg, const std::string& sect
   require_in(p.backbones, kBackbones, section + ".backbones");
   if (p.tasks.empty() || p.variants.empty() || p.backbones.empty())
     throw Error(section + ": tasks, variants and backbones must not be empty");
-  if (p.demos_per_task < 1 || p.eval_episodes < 1)
-    throw Error(section + ": demos_per_task and eval_episodes must be >= 1");
+  if (p.demos_per_task < 1 || p.eval_episodes < 1 || p.heldout_demos < 0)
+    throw Error(section + ": demos_per_task and eval_episodes must be >= 1 and heldout_demos >= 0");
   if ((p.recon_ablation || p.shuffled_control) &&
       std::find(p.variants.begin(), p.variants.end(), "full") == p.variants.end())
     throw Error(section + ": recon_ablation and shuffled_control need the 'full' variant");
@@ -188,6 +191,23 @@ PipelineResult run_pipeline(const core::Config& base_cfg, const PipelinePlan& pl
     });
   }
 
+  // Held-out demonstrations for video prediction, from seeds of their own.
+  std::vector<std::string> heldout;
+  for (const auto& task : plan.tasks) {
+    if (plan.heldout_demos == 0) break;
+    const std::string path = fmt::format("{}/heldout/{}.hdf5", out, task);
+    heldout.push_back(path);
+    phases.run("collect/heldout/" + task, [&] {
+      if (fs::exists(path)) return;
+      core::make_dirs(out + "/heldout");
+      CollectOptions co;
+      co.episodes = plan.heldout_demos;
+      co.seed = core::derive_seed(static_cast<uint64_t>(cfg.get_or<int64_t>("run.seed", 0)), "heldout");
+      co.resolution = plan.resolution;
+      collect_demonstrations(task, path, co);
+    });
+  }
+
   // 2. The frozen image autoencoder, then 3. the embedding caches.
   const std::string ae_path = out + "/autoencoder/autoencoder.safetensors";
   phases.run("autoencoder", [&] { train::run_autoencoder_training(cfg, files, out + "/autoencoder", {}); });
@@ -203,6 +223,17 @@ PipelineResult run_pipeline(const core::Config& base_cfg, const PipelinePlan& pl
     phases.run("stage1/" + b, [&] {
       train::run_stage1(variant_config(cfg, b, need_memory ? "full" : "none"), files, ae_path, stage1_dir(out, b, false), {});
     });
+    // Held-out video prediction of the memoryless phase vs the memory phase (its steps come on top).
+    if (need_memory && !heldout.empty())
+      phases.run("video/" + b, [&] {
+        const std::string s1 = stage1_dir(out, b, false);
+        VideoPredictionOptions vo;
+        vo.windows_per_demo(1).seed(static_cast<uint64_t>(cfg.get_or<int64_t>("run.seed", 0)));
+        const Table t = compare_video_prediction(
+            {*train::latest_checkpoint(s1 + "/memoryless"), *train::latest_checkpoint(s1 + "/memory")}, heldout, vo);
+        core::make_dirs(report_dir + "/tables");
+        write_table(t, report_dir + "/tables", "09_video_prediction_" + b);
+      });
     if (plan.recon_ablation)
       phases.run("stage1/" + b + "_norecon", [&] {
         train::run_stage1(variant_config(cfg, b, kNoRecon), files, ae_path, stage1_dir(out, b, true), {});

@@ -1,5 +1,7 @@
 // Closed-loop rollouts on real membench tasks and the end-to-end pipeline on the tiny preset.
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 
 #include <torch/torch.h>
 
@@ -8,6 +10,7 @@
 #include "memoryvam/eval/pipeline.h"
 #include "memoryvam/eval/report.h"
 #include "memoryvam/eval/rollout.h"
+#include "memoryvam/eval/table.h"
 #include "memoryvam/policy/policy.h"
 #include "memoryvam/sim/task.h"
 #include "support/fixture.h"
@@ -88,6 +91,13 @@ TEST(PipelineSlow, DemoRunsEndToEndAndResumes) {
     const auto eps = mvam::eval::read_episodes(dir.path() + "/eval/unet_" + std::string(v) + "/bowl_plate.json");
     EXPECT_EQ(eps.size(), 2u) << v;
   }
+  // Held-out video prediction of the two Stage 1 phases is in the report.
+  EXPECT_TRUE(fs::exists(dir.path() + "/heldout/bowl_plate.hdf5"));
+  const auto video = mvam::eval::read_table_json(dir.path() + "/report/tables/09_video_prediction_unet.json");
+  EXPECT_EQ(video.rows.size(), 4u);  // (memoryless, memory) x (bowl_plate, all)
+  std::ifstream report(r.report_path);
+  const std::string text((std::istreambuf_iterator<char>(report)), std::istreambuf_iterator<char>());
+  EXPECT_NE(text.find("Held-out video prediction"), std::string::npos);
   const auto phases = mvam::eval::read_phases(dir.path() + "/report");
   ASSERT_FALSE(phases.empty());
   for (const auto& p : phases) EXPECT_EQ(p.status, "done") << p.name;

@@ -8,6 +8,7 @@
 //
 // Run folder (<out>):
 //   data/<task>.hdf5 (+ .embeddings.safetensors)    demonstrations and their embedding caches
+//   heldout/<task>.hdf5                              held-out demonstrations for video prediction
 //   autoencoder/                                     the frozen image autoencoder
 //   stage1_<backbone>[_norecon]/{memoryless,memory}  Stage 1 runs (resumable trainer folders)
 //   stage2_<backbone>_<variant>/                     Stage 2 runs; their last checkpoint is the policy
@@ -35,10 +36,13 @@ struct PipelinePlan {
   bool recon_ablation = false;
   /// Also evaluate the full model with shuffled history (the shuffled-memory control).
   bool shuffled_control = false;
+  /// Held-out demonstrations per task (collected with their own seeds) on which the memoryless and the memory
+  /// Stage 1 checkpoints are compared for video prediction (eval/video_prediction.h); 0 = skip.
+  int64_t heldout_demos = 0;
   /// Config overrides applied before anything is built ("stage1.max_steps=200", ...).
   std::vector<std::string> overrides;
   /// Reads [<section>]: out_dir, tasks, variants, backbones, demos_per_task, resolution, eval_episodes,
-  /// recon_ablation, shuffled_control, overrides. Validates task, variant and backbone names.
+  /// recon_ablation, shuffled_control, heldout_demos, overrides. Validates task, variant and backbone names.
   static PipelinePlan from(const core::Config& cfg, const std::string& section);
 };
 
