@@ -98,7 +98,8 @@ Stage2Task::Stage2Task(policy::PolicyModel model, const TrainingData& data, Stag
   text_ = model_->text_encoder->encode(data.instructions());
   // The probe's windows: fixed for the whole run (and across resumes).
   if (options_.probe_every > 0) {
-    data::WindowSampler probe_sampler(data.lengths(), data::WindowOptions(sampler_.options()).seed(core::derive_seed(seed, "stage2/probe")));
+    const auto probe_options = data::WindowOptions(sampler_.options()).seed(core::derive_seed(seed, "stage2/probe"));
+    data::WindowSampler probe_sampler(data.lengths(), probe_options);
     probe_windows_ = probe_sampler.sample(0, options_.probe_windows);
   }
 }
