@@ -229,8 +229,11 @@ PipelineResult run_pipeline(const core::Config& base_cfg, const PipelinePlan& pl
         const std::string s1 = stage1_dir(out, b, false);
         VideoPredictionOptions vo;
         vo.windows_per_demo(1).seed(static_cast<uint64_t>(cfg.get_or<int64_t>("run.seed", 0)));
-        const Table t = compare_video_prediction(
-            {*train::latest_checkpoint(s1 + "/memoryless"), *train::latest_checkpoint(s1 + "/memory")}, heldout, vo);
+        // stage1.memoryless_steps = 0 leaves no memoryless phase to compare against.
+        std::vector<std::string> ckpts;
+        for (const char* phase : {"/memoryless", "/memory"})
+          if (auto c = train::latest_checkpoint(s1 + phase)) ckpts.push_back(*c);
+        const Table t = compare_video_prediction(ckpts, heldout, vo);
         core::make_dirs(report_dir + "/tables");
         write_table(t, report_dir + "/tables", "09_video_prediction_" + b);
       });

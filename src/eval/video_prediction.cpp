@@ -10,6 +10,7 @@
 #include "memoryvam/core/checkpoint.h"
 #include "memoryvam/core/config.h"
 #include "memoryvam/core/error.h"
+#include "memoryvam/core/module_io.h"
 #include "memoryvam/core/progress.h"
 #include "memoryvam/core/shape.h"
 #include "memoryvam/data/hdf5_dataset.h"
@@ -104,7 +105,7 @@ VideoPredictionResult evaluate_video_prediction(train::Stage1ModelImpl& model, c
     backbone::VideoConditioning cond{text.tokens, text.mask, {}, {}};
     if (with_memory) {
       std::vector<at::Tensor> h(clips.histories.begin() + s, clips.histories.begin() + s + B);
-      memory::RecapOutput G = model.recap(memory::pad_histories(h, ho.t_max(), ho.overflow()));
+      memory::RecapOutput G = model.recap(memory::training_history(h, ho, /*training=*/false));
       cond.memory = G.tokens;
       cond.memory_mask = G.mask;
     }
@@ -112,7 +113,7 @@ VideoPredictionResult evaluate_video_prediction(train::Stage1ModelImpl& model, c
     so.num_steps = options.num_steps();
     // The same noise for every model: the seed depends on the batch only.
     so.seed = options.seed() + static_cast<uint64_t>(s);
-    const at::Tensor pred = model.backbone->rollout(clips.context.narrow(0, s, B), cond, max_chunks, so);  // [B, L, C, h, w]
+    const at::Tensor pred = model.backbone->rollout(clips.context.narrow(0, s, B), cond, max_chunks, so);  // [B, L_pred, C, h, w]
     const at::Tensor true_z = clips.future_latents.narrow(0, s, B);
     for (int64_t c : options.chunks()) {
       const int64_t n = c * H;
@@ -126,6 +127,13 @@ VideoPredictionResult evaluate_video_prediction(train::Stage1ModelImpl& model, c
     bar.update(B);
   }
   bar.finish();
+  // Per-clip scores [N_clip] for every rollout length.
+  std::map<int64_t, at::Tensor> mse_all, ssim_all, psnr_all;
+  for (int64_t c : options.chunks()) {
+    mse_all[c] = at::cat(mse[c]).to(at::kDouble);
+    ssim_all[c] = at::cat(ssim_v[c]).to(at::kDouble);
+    psnr_all[c] = at::cat(psnr_v[c]).to(at::kDouble);
+  }
 
   // Means per task and over all clips.
   VideoPredictionResult result;
@@ -139,18 +147,16 @@ VideoPredictionResult evaluate_video_prediction(train::Stage1ModelImpl& model, c
     for (int64_t i = 0; i < N; ++i)
       if (task == "all" || clips.tasks[static_cast<size_t>(i)] == task) idx.push_back(i);
     const at::Tensor sel = at::tensor(idx, at::kLong);
+    auto mean_of = [&](const at::Tensor& scores) { return scores.index_select(0, sel).mean().item<double>(); };
     for (int64_t c : options.chunks()) {
-      auto mean_of = [&](std::vector<at::Tensor>& parts) {
-        return at::cat(parts).to(at::kDouble).index_select(0, sel).mean().item<double>();
-      };
       VideoPredictionRow row;
       row.task = task;
       row.chunks = c;
       row.frames = c * H;
       row.clips = static_cast<int64_t>(idx.size());
-      row.latent_mse = mean_of(mse[c]);
-      row.ssim = mean_of(ssim_v[c]);
-      row.psnr = mean_of(psnr_v[c]);
+      row.latent_mse = mean_of(mse_all[c]);
+      row.ssim = mean_of(ssim_all[c]);
+      row.psnr = mean_of(psnr_all[c]);
       result.rows.push_back(row);
     }
   }
@@ -197,12 +203,26 @@ Table video_prediction_table(const std::vector<std::pair<std::string, VideoPredi
   return t;
 }
 
+namespace {
+
+bool same_state(const std::map<std::string, at::Tensor>& a, const std::map<std::string, at::Tensor>& b) {
+  if (a.size() != b.size()) return false;
+  for (const auto& [k, v] : a) {
+    auto it = b.find(k);
+    if (it == b.end() || !v.sizes().equals(it->second.sizes()) || !torch::equal(v, it->second)) return false;
+  }
+  return true;
+}
+
+}  // namespace
+
 Table compare_video_prediction(const std::vector<std::string>& checkpoints, const std::vector<std::string>& files,
                                const VideoPredictionOptions& options) {
   if (checkpoints.empty()) throw Error("eval-video: give at least one Stage 1 checkpoint (--checkpoint)");
   std::vector<std::pair<std::string, VideoPredictionResult>> results;
   PredictionClips clips;
   backbone::VideoShape shape0;
+  std::map<std::string, at::Tensor> autoencoder0;
   for (size_t i = 0; i < checkpoints.size(); ++i) {
     const std::string& path = checkpoints[i];
     const core::CheckpointInfo info = core::read_checkpoint_info(path);
@@ -210,13 +230,19 @@ Table compare_video_prediction(const std::vector<std::string>& checkpoints, cons
     train::Stage1Model model(cfg);
     core::load_checkpoint(path, *model, nullptr, /*restore_rng=*/false);
     const backbone::VideoShape vs = model->backbone->video_shape();
+    const auto autoencoder = core::module_state(*model->autoencoder);
     if (i == 0) {
       shape0 = vs;
+      autoencoder0 = autoencoder;
       clips = load_prediction_clips(files, vs, options, model->autoencoder, *backbone::make_frame_encoder(cfg));
     } else if (vs.context_frames != shape0.context_frames || vs.future_frames != shape0.future_frames ||
                vs.channels != shape0.channels || vs.height != shape0.height || vs.width != shape0.width) {
       throw Error(path + ": its clip geometry (r, H_v, latent shape) differs from " + checkpoints[0] +
                   "'s; compare checkpoints of the same preset");
+    } else if (!same_state(autoencoder, autoencoder0)) {
+      // The clips' latents come from the first checkpoint's autoencoder; another one reads them differently.
+      throw Error(path + ": its autoencoder differs from " + checkpoints[0] +
+                  "'s; compare Stage 1 checkpoints trained on the same frozen autoencoder");
     }
     // "<variant> <run>/<phase> @<step>": a memory phase's steps come on top of its memoryless warm start.
     const fs::path run = fs::path(path).parent_path().parent_path();

@@ -127,5 +127,27 @@ TEST_F(VideoPrediction, OnlyAModelWithPathwayOneReadsTheHistory) {
   }
 }
 
+// Checkpoints are compared on one set of clips: one with the same weights gives the same scores, one with another
+// autoencoder is refused (the clips' latents would mean something else to it).
+TEST_F(VideoPrediction, ComparesCheckpointsOnlyWithTheSameAutoencoder) {
+  auto save = [&](const std::string& name, uint64_t seed) {
+    core::seed_everything(seed);
+    const core::Config c = tiny("full");
+    train::Stage1Model model(c);
+    core::CheckpointInfo info;
+    info.config_toml = c.to_toml();
+    const std::string path = dir_.file(name);
+    core::save_checkpoint(path, *model, nullptr, info);
+    return path;
+  };
+  const std::string a = save("a.safetensors", 0), b = save("b.safetensors", 1);
+  VideoPredictionOptions o;
+  o.chunks({1}).windows_per_demo(1);
+  Table t = compare_video_prediction({a, a}, {file_}, o);
+  ASSERT_EQ(t.rows.size(), 6u);  // 2 checkpoints × (slide_down, slide_right, all)
+  for (size_t i = 4; i < t.rows[0].size(); ++i) EXPECT_EQ(t.rows[0][i].value, t.rows[3][i].value) << t.columns[i];
+  EXPECT_THROW(compare_video_prediction({a, b}, {file_}, o), Error);
+}
+
 }  // namespace
 }  // namespace mvam::eval

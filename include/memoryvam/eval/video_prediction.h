@@ -49,12 +49,12 @@ struct VideoPredictionOptions {
 
 /// Held-out evaluation clips of one backbone geometry, built once and shared by every compared model.
 struct PredictionClips {
-  std::vector<std::string> tasks;         ///< [N] task of each clip
-  std::vector<std::string> instructions;  ///< [N]
-  at::Tensor context;                     ///< [N, r, C, h, w] latents of the context frames (ending at t)
-  at::Tensor future_latents;              ///< [N, L, C, h, w] latents of the L = max(chunks)·H_v true next frames
-  at::Tensor future_frames;               ///< [N, L, 3, S, S] true next frames in [0, 1] at the autoencoder size S
-  std::vector<at::Tensor> histories;      ///< [N] of [t+1, D_clip]: embeddings x_0..x_t of each clip
+  std::vector<std::string> tasks;         ///< [N_clip] task of each clip
+  std::vector<std::string> instructions;  ///< [N_clip]
+  at::Tensor context;         ///< [N_clip, r, C, h, w] latents of the context frames (ending at t)
+  at::Tensor future_latents;  ///< [N_clip, L_pred, C, h, w] latents of the L_pred = max(chunks)·H_v true next frames
+  at::Tensor future_frames;   ///< [N_clip, L_pred, 3, S, S] true next frames in [0, 1] at the autoencoder size S
+  std::vector<at::Tensor> histories;  ///< [N_clip] of [t+1, D_clip]: embeddings x_0..x_t of each clip
   int64_t size() const { return static_cast<int64_t>(tasks.size()); }
 };
 
