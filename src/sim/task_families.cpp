@@ -124,11 +124,11 @@ class BasketTask : public TaskInstance {
     std::uniform_real_distribution<double> u(-1.0, 1.0);
     cheese_ = w.body("cheese");
     baskets_ = {w.body("basket0"), w.body("basket1")};
-    const Vec3 b0 = {-0.04 + 0.04 * u(rng), -0.20 + 0.03 * u(rng), 0.0005};
-    const Vec3 b1 = {-0.04 + 0.04 * u(rng), 0.20 + 0.03 * u(rng), 0.0005};
-    // The cheese in front, clearly nearer one basket (|y| >= 5 cm).
+    const Vec3 b0 = {jitter(rng, -0.04), jitter(rng, -0.20), 0.0005};
+    const Vec3 b1 = {jitter(rng, -0.04), jitter(rng, 0.20), 0.0005};
+    // The cheese in front, clearly nearer one basket (|y| >= 7.5 cm).
     const double side = u(rng) < 0 ? -1.0 : 1.0;
-    const Vec3 c = {0.11 + 0.03 * u(rng), side * (0.095 + 0.045 * u(rng)), 0.0005};
+    const Vec3 c = {jitter(rng, 0.11), side * jitter(rng, 0.095), 0.0005};
     w.set_free_pose(baskets_[0], b0);
     w.set_free_pose(baskets_[1], b1);
     w.set_free_pose(cheese_, c);
@@ -306,8 +306,10 @@ namespace mvam::sim {
 
 double uniform(std::mt19937_64& rng, double lo, double hi) { return std::uniform_real_distribution<double>(lo, hi)(rng); }
 
+double jitter(std::mt19937_64& rng, double nominal) { return uniform(rng, nominal - kLayoutJitter, nominal + kLayoutJitter); }
+
 std::vector<Vec3> plate_row(std::mt19937_64& rng, int n, double spacing) {
-  const double cx = uniform(rng, -0.06, 0.04), cy = uniform(rng, -0.02, 0.02);
+  const double cx = jitter(rng, -0.01), cy = jitter(rng, 0.0);
   std::vector<Vec3> out;
   for (int i = 0; i < n; ++i)
     out.push_back({cx + uniform(rng, -0.01, 0.01), cy + (i - (n - 1) / 2.0) * spacing + uniform(rng, -0.01, 0.01), 0.0});
@@ -330,7 +332,7 @@ std::unique_ptr<TaskInstance> make_repeat_task(const std::string& name, const st
                          std::to_string(repeats) + ")");
   f.layout = [repeats](std::mt19937_64& rng) {
     PlaceFamily::Layout l;
-    l.plates = {{uniform(rng, -0.10, 0.08), uniform(rng, -0.15, 0.15), 0.0}};
+    l.plates = {{jitter(rng, -0.01), jitter(rng, 0.0), 0.0}};
     l.start_plate = {0};
     l.start_pos = {{l.plates[0][0] + uniform(rng, -0.008, 0.008), l.plates[0][1] + uniform(rng, -0.008, 0.008), 0}};
     // Lifted long enough to count as having left the plate (N_false) before it is set down again.
@@ -354,7 +356,7 @@ std::unique_ptr<TaskInstance> make_toy_pickup_task(const std::string& name, cons
   f.layout = [repeats](std::mt19937_64& rng) {
     PlaceFamily::Layout l;
     l.start_plate = {-1};
-    l.start_pos = {{uniform(rng, -0.10, 0.10), uniform(rng, -0.18, 0.18), 0}};
+    l.start_pos = {{jitter(rng, 0.0), jitter(rng, 0.0), 0}};
     for (int i = 0; i < repeats; ++i) l.moves.push_back({0, -2, 5});
     return l;
   };

@@ -74,8 +74,15 @@ struct PlaceFamily {
 };
 std::unique_ptr<TaskInstance> make_place_task(PlaceFamily family);
 
+/// Initial states follow LIBERO's: a fixed nominal layout per task, each object perturbed within ±2 cm, plus the
+/// task's discrete choices (plate side, empty plate, hiding cup, swaps). Wider ranges make the benchmark a
+/// localisation problem that a laptop-sized policy cannot learn from 20-30 demonstrations (docs/results.md).
+constexpr double kLayoutJitter = 0.02;
+
 /// Helpers for layouts: a uniform number in [lo, hi].
 double uniform(std::mt19937_64& rng, double lo, double hi);
+/// A uniform number in [nominal - kLayoutJitter, nominal + kLayoutJitter].
+double jitter(std::mt19937_64& rng, double nominal);
 /// n plates in a left-to-right row (increasing y, which is image right in the agent view), `spacing` apart, with
 /// jitter; the row's centre is randomised too.
 std::vector<Vec3> plate_row(std::mt19937_64& rng, int n, double spacing);

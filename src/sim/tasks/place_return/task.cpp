@@ -13,11 +13,11 @@ std::unique_ptr<TaskInstance> make_task_place_return() {
   f.subgoals = {"toy on the plate", "toy back at its start spot (within 3 cm)"};
   f.layout = [](std::mt19937_64& rng) {
     PlaceFamily::Layout l;
-    // Plate and toy on opposite halves of the table, at least 15 cm apart.
+    // Plate and toy on opposite halves of the table (the side is the episode's choice), about 25 cm apart.
     const double side = uniform(rng, -1, 1) < 0 ? -1.0 : 1.0;
-    l.plates = {{uniform(rng, -0.10, 0.06), side * uniform(rng, 0.08, 0.18), 0.0}};
+    l.plates = {{jitter(rng, -0.02), side * jitter(rng, 0.13), 0.0}};
     l.start_plate = {-1};
-    l.start_pos = {{uniform(rng, -0.10, 0.10), -side * uniform(rng, 0.07, 0.18), 0.0}};
+    l.start_pos = {{jitter(rng, 0.0), -side * jitter(rng, 0.12), 0.0}};
     l.moves = {{0, 0, 0}, {0, -1, 0}};
     return l;
   };
