@@ -17,6 +17,16 @@ namespace {
 constexpr double kNoiseEmbeddingScale = 250.0;
 
 at::Tensor layer_norm_plain(const at::Tensor& x) { return torch::layer_norm(x, {x.size(-1)}); }
+
+// Repeats every row of the encoded context n times (copies adjacent) and returns the actions repeated alike.
+at::Tensor repeat_context(EncodedContext& ctx, const at::Tensor& actions, int64_t n) {
+  if (n == 1) return actions;
+  auto rep = [n](const at::Tensor& t) { return t.repeat_interleave(n, 0); };
+  ctx.tokens = rep(ctx.tokens);
+  ctx.mask = rep(ctx.mask);
+  for (auto& kv : ctx.kv) kv = {rep(kv.k), rep(kv.v)};
+  return rep(actions);
+}
 }  // namespace
 
 DiffusionActionHeadOptions DiffusionActionHeadOptions::from(const core::Config& cfg) {
@@ -194,9 +204,12 @@ at::Tensor DiffusionActionHeadImpl::denoise(const at::Tensor& x, const at::Tenso
   return pre.combine(x, network(diffusion::expand_like(c.in, x) * x, c.noise, ctx), sigma.to(x.dtype()));
 }
 
-ActionLoss DiffusionActionHeadImpl::loss(const at::Tensor& actions, const ActionCondition& cond,
-                                         c10::optional<at::Generator> generator) {
-  check_shape(actions, {-1, options.horizon(), options.action_dim()}, "action head target actions [B, H_a, d_a]");
+ActionLoss DiffusionActionHeadImpl::loss(const at::Tensor& clean, const ActionCondition& cond,
+                                         c10::optional<at::Generator> generator, int64_t noise_samples) {
+  check_shape(clean, {-1, options.horizon(), options.action_dim()}, "action head target actions [B, H_a, d_a]");
+  if (noise_samples < 1) throw Error("action head: noise_samples must be >= 1");
+  EncodedContext ctx = encode(cond);
+  const at::Tensor actions = repeat_context(ctx, clean, noise_samples);
   const int64_t B = actions.size(0);
   const at::Tensor sigma = diffusion::sample_log_logistic_sigma(B, std::log(options.sigma_data()),
                                                                 options.sigma_scale(), options.sigma_min(),
@@ -208,7 +221,6 @@ ActionLoss DiffusionActionHeadImpl::loss(const at::Tensor& actions, const Action
   const at::Tensor noisy = actions + noise * col(sigma);
   // k-diffusion's EDM loss: the network regresses the target that makes D(noisy; σ) equal the clean actions.
   const auto c = diffusion::EdmPreconditioning(options.sigma_data()).coefficients(sigma);
-  const EncodedContext ctx = encode(cond);
   const at::Tensor out = network(col(c.in) * noisy, c.noise, ctx);
   const at::Tensor target = (actions - col(c.skip) * noisy) / col(c.out);
   return {torch::mse_loss(out, target), sigma};

@@ -117,15 +117,22 @@ at::Tensor FlowActionTransformerImpl::velocity(const at::Tensor& x_t, const at::
   return action_out(out_norm(h));
 }
 
-ActionLoss FlowActionTransformerImpl::loss(const at::Tensor& actions, const FlowCondition& cond,
-                                           c10::optional<at::Generator> generator) {
-  check_shape(actions, {-1, options.horizon(), options.action_dim()}, "flow target actions [B, H_a, d_a]");
+ActionLoss FlowActionTransformerImpl::loss(const at::Tensor& clean, const FlowCondition& cond,
+                                           c10::optional<at::Generator> generator, int64_t noise_samples) {
+  check_shape(clean, {-1, options.horizon(), options.action_dim()}, "flow target actions [B, H_a, d_a]");
+  if (noise_samples < 1) throw Error("flow action transformer: noise_samples must be >= 1");
+  LayerContexts ctx = prepare(cond);
+  // noise_samples noise draws per chunk share its prepared context (copies adjacent).
+  auto rep = [noise_samples](const at::Tensor& x) { return noise_samples == 1 ? x : x.repeat_interleave(noise_samples, 0); };
+  for (auto& kv : ctx.kv) kv = {rep(kv.k), rep(kv.v)};
+  for (auto& m : ctx.mask) m = rep(m);
+  ctx.static_cond = rep(ctx.static_cond);
+  const at::Tensor actions = rep(clean);
   const int64_t B = actions.size(0);
   diffusion::FlowOptions fo;
   fo.time_sampling = options.time_sampling();
   const at::Tensor t = diffusion::sample_flow_time(B, fo, generator).to(actions.device());
   const at::Tensor noise = at::randn(actions.sizes(), generator, torch::dtype(torch::kFloat)).to(actions.device());
-  const LayerContexts ctx = prepare(cond);
   const at::Tensor v = velocity(diffusion::flow_interpolate(actions, noise, t), t, ctx);
   return {torch::mse_loss(v, diffusion::flow_velocity_target(actions, noise)), t};
 }

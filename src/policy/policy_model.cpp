@@ -129,9 +129,11 @@ FlowCondition flow_condition(const backbone::BackboneFeatures& f, const PolicyBa
 }  // namespace
 
 ActionLoss PolicyModelImpl::action_loss(const backbone::BackboneFeatures& features, const PolicyBatch& batch,
-                                        const at::Tensor& actions, c10::optional<at::Generator> generator) {
-  if (action_head) return action_head->loss(actions, head_condition(video_former, features, batch), generator);
-  return action_transformer->loss(actions, flow_condition(features, batch), generator);
+                                        const at::Tensor& actions, c10::optional<at::Generator> generator,
+                                        int64_t noise_samples) {
+  if (action_head)
+    return action_head->loss(actions, head_condition(video_former, features, batch), generator, noise_samples);
+  return action_transformer->loss(actions, flow_condition(features, batch), generator, noise_samples);
 }
 
 at::Tensor PolicyModelImpl::sample_actions(const backbone::BackboneFeatures& features, const PolicyBatch& batch,

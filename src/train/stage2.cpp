@@ -27,6 +27,7 @@ Stage2Options Stage2Options::from(const core::Config& cfg) {
   o.frame_stride = cfg.get_or<int64_t>("policy.frame_stride", o.frame_stride);
   o.probe_every = cfg.get_or<int64_t>("stage2.probe_every", o.probe_every);
   o.probe_windows = cfg.get_or<int64_t>("stage2.probe_windows", o.probe_windows);
+  o.noise_samples = cfg.get_or<int64_t>("stage2.noise_samples", o.noise_samples);
   o.optimizer = OptimizerOptions::from(cfg, "stage2");
   o.validate();
   return o;
@@ -38,6 +39,7 @@ void Stage2Options::validate() const {
   if (lambda_eos < 0) throw Error("cue_gate.lambda must be >= 0");
   if (sigma_clip < 0) throw Error("history.sigma_clip must be >= 0");
   if (frame_stride < 1) throw Error("policy.frame_stride must be >= 1");
+  if (noise_samples < 1) throw Error("stage2.noise_samples must be >= 1");
   if (probe_every < 0 || probe_windows < 1) throw Error("stage2.probe_every must be >= 0 and stage2.probe_windows >= 1");
   if (probe_every > 0 && (log_every < 1 || probe_every % log_every != 0))
     throw Error("stage2.probe_every = " + std::to_string(probe_every) + " must be a multiple of stage2.log_every = " +
@@ -140,7 +142,7 @@ StepOutput Stage2Task::compute_loss(int64_t step) {
   if (m.proprio_dim() > 0) pb.proprio = (b.proprio - m.normalizer->proprio_mean) / m.normalizer->proprio_std;
   at::Tensor actions = (b.actions - m.normalizer->action_mean) / m.normalizer->action_std;
   backbone::BackboneFeatures f = m.features(pb, core::derive_seed(seed_, "stage2/features/" + std::to_string(step)));
-  policy::ActionLoss al = m.action_loss(f, pb, actions);
+  policy::ActionLoss al = m.action_loss(f, pb, actions, c10::nullopt, options_.noise_samples);
   StepOutput out;
   out.loss = al.loss;
   out.metrics["action"] = al.loss.item<double>();

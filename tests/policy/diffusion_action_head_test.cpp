@@ -190,3 +190,23 @@ TEST(DiffusionActionHead, OverfitsATinyDataset) {
   EXPECT_LT(last, 0.5 * first);
   EXPECT_LT(err, 0.15);
 }
+
+TEST(DiffusionActionHead, NoiseSamplesEqualTheLossOnRepeatedRows) {
+  // Encoding once and noising each chunk k times must equal the loss on k adjacent copies of every row.
+  DiffusionActionHead head(tiny_options());
+  randomise(*head, 4);
+  torch::NoGradGuard no_grad;
+  const ActionCondition cond = random_condition(3, 9);
+  const at::Tensor actions = torch::randn({3, 8, 7});
+  const int64_t k = 4;
+  auto rep = [](const at::Tensor& t) { return t.repeat_interleave(4, 0); };
+  const ActionCondition copies{rep(cond.language), rep(cond.obs), rep(cond.memory), rep(cond.memory_mask),
+                               rep(cond.proprio)};
+  auto g1 = at::detail::createCPUGenerator(5), g2 = at::detail::createCPUGenerator(5);
+  const ActionLoss shared = head->loss(actions, cond, g1, k);
+  const ActionLoss repeated = head->loss(rep(actions), copies, g2);
+  ASSERT_EQ(shared.sigma.size(0), 3 * k);
+  EXPECT_TRUE(test::all_close(shared.sigma, repeated.sigma, 0));
+  EXPECT_NEAR(shared.loss.item<double>(), repeated.loss.item<double>(), 1e-5);
+  EXPECT_THROW(head->loss(actions, cond, g1, 0), Error);
+}

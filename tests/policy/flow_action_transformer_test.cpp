@@ -115,3 +115,24 @@ TEST(FlowActionTransformer, FlowLossDecreasesOnATinyDataset) {
   EXPECT_LT(last, 0.5 * first);
   EXPECT_LT(err, 0.25);
 }
+
+TEST(FlowActionTransformer, NoiseSamplesEqualTheLossOnRepeatedRows) {
+  FlowActionTransformer fat(tiny_options());
+  randomise(*fat, 6);
+  torch::NoGradGuard no_grad;
+  const FlowCondition c = random_condition(3, 2, 9);
+  const at::Tensor actions = torch::randn({3, 8, 7});
+  auto rep = [](const at::Tensor& t) { return t.repeat_interleave(4, 0); };
+  FlowCondition copies = c;
+  for (auto& t : copies.layer_tokens) t = rep(t);
+  copies.memory = rep(c.memory);
+  copies.language = rep(c.language);
+  copies.proprio = rep(c.proprio);
+  auto g1 = at::detail::createCPUGenerator(5), g2 = at::detail::createCPUGenerator(5);
+  const ActionLoss shared = fat->loss(actions, c, g1, 4);
+  const ActionLoss repeated = fat->loss(rep(actions), copies, g2);
+  ASSERT_EQ(shared.sigma.size(0), 12);
+  EXPECT_TRUE(test::all_close(shared.sigma, repeated.sigma, 0));
+  EXPECT_NEAR(shared.loss.item<double>(), repeated.loss.item<double>(), 1e-5);
+  EXPECT_THROW(fat->loss(actions, c, g1, 0), Error);
+}

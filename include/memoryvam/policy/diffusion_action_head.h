@@ -143,9 +143,11 @@ class DiffusionActionHeadImpl : public torch::nn::Cloneable<DiffusionActionHeadI
   at::Tensor network(const at::Tensor& x_in, const at::Tensor& c_noise, const EncodedContext& ctx);
   /// The preconditioned denoiser D(x; σ): x [B, H_a, d_a], sigma [B] → [B, H_a, d_a].
   at::Tensor denoise(const at::Tensor& x, const at::Tensor& sigma, const EncodedContext& ctx);
-  /// EDM training loss on clean (normalised) actions [B, H_a, d_a] with σ ~ truncated log-logistic.
+  /// EDM training loss on clean (normalised) actions [B, H_a, d_a] with σ ~ truncated log-logistic. The context
+  /// is encoded once and each chunk is noised noise_samples times (σ and ε per copy; ActionLoss::sigma is
+  /// [B·noise_samples], copies of a chunk adjacent).
   ActionLoss loss(const at::Tensor& actions, const ActionCondition& cond,
-                  c10::optional<at::Generator> generator = c10::nullopt);
+                  c10::optional<at::Generator> generator = c10::nullopt, int64_t noise_samples = 1);
   /// Deterministic DDIM sampling (N_DDIM steps, exponential schedule) from x = σ_max·ε, ε drawn from `seed`.
   /// Returns normalised actions [B, H_a, d_a].
   at::Tensor sample(const ActionCondition& cond, uint64_t seed);

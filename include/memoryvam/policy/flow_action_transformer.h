@@ -85,8 +85,9 @@ class FlowActionTransformerImpl : public torch::nn::Cloneable<FlowActionTransfor
   at::Tensor velocity(const at::Tensor& x_t, const at::Tensor& t, const LayerContexts& ctx);
   /// Flow-matching loss on clean (normalised) actions [B, H_a, d_a] (diffusion/rectified_flow.h convention:
   /// x_t = (1 − t)·a + t·ε, target ε − a), t drawn as time_sampling says.
+  /// The context is prepared once and each chunk is noised noise_samples times (copies adjacent).
   ActionLoss loss(const at::Tensor& actions, const FlowCondition& cond,
-                  c10::optional<at::Generator> generator = c10::nullopt);
+                  c10::optional<at::Generator> generator = c10::nullopt, int64_t noise_samples = 1);
   /// Euler integration (diffusion::sample_flow_euler) from ε (drawn from `seed`) at t = 1 to t = 0.
   at::Tensor sample(const FlowCondition& cond, uint64_t seed);
   at::Tensor sample_from(const FlowCondition& cond, const at::Tensor& noise);

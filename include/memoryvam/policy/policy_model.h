@@ -80,8 +80,10 @@ class PolicyModelImpl : public torch::nn::Module {
   /// One backbone forward at its feature noise level (seeded), Pathway 1 receiving G when in_backbone().
   backbone::BackboneFeatures features(const PolicyBatch& batch, uint64_t seed = 0);
   /// Action loss on normalised actions [B, H_a, 7] (EDM for the diffusion head, flow matching for the DiT's).
+  /// Each chunk is noised noise_samples times against the same features (Stage2Options::noise_samples).
   ActionLoss action_loss(const backbone::BackboneFeatures& features, const PolicyBatch& batch,
-                         const at::Tensor& actions, c10::optional<at::Generator> generator = c10::nullopt);
+                         const at::Tensor& actions, c10::optional<at::Generator> generator = c10::nullopt,
+                         int64_t noise_samples = 1);
   /// Sampled normalised action chunk [B, H_a, 7], deterministic for a seed.
   at::Tensor sample_actions(const backbone::BackboneFeatures& features, const PolicyBatch& batch, uint64_t seed);
   /// Cue Gate q from the pooled features, G and ℓ. Throws mvam::Error when memory is off (no gate exists).

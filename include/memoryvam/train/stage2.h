@@ -40,6 +40,10 @@ struct Stage2Options {
   /// uses its conditioning; this does. Must be a multiple of log_every.
   int64_t probe_every = 0;
   int64_t probe_windows = 32;
+  /// Noise draws per window in the action loss: each window's chunk is noised noise_samples times against the
+  /// same backbone features, so the decoder sees batch_size·noise_samples (σ, ε) pairs for one backbone pass
+  /// (the frozen backbone is most of a step's cost; docs/training.md).
+  int64_t noise_samples = 1;
   OptimizerOptions optimizer;  ///< lr 1e-4 in the paper preset
   static Stage2Options from(const core::Config& cfg);
   void validate() const;
