@@ -5,6 +5,7 @@
 #include <map>
 
 #include <fmt/format.h>
+#include <spdlog/spdlog.h>
 #include <torch/torch.h>
 
 #include "memoryvam/core/checkpoint.h"
@@ -75,6 +76,10 @@ PredictionClips load_prediction_clips(const std::vector<std::string>& files, con
   if (ctx.empty())
     throw Error(fmt::format("video prediction: none of the {} demo(s) has the {} + {} frames a {}-frame rollout needs; "
                             "use shorter rollouts (fewer chunks)", too_short, r, L, L));
+  // Short demos (e.g. bowl_plate's ~28 steps against an 8-chunk rollout) are left out; say so.
+  if (too_short > 0)
+    spdlog::warn("video prediction: {} demo(s) shorter than the {} + {} frames a {}-frame rollout needs were skipped",
+                 too_short, r, L, L);
   clips.context = at::stack(ctx);
   clips.future_latents = at::stack(fut_z);
   clips.future_frames = at::stack(fut_x);

@@ -123,7 +123,9 @@ ActionLoss FlowActionTransformerImpl::loss(const at::Tensor& clean, const FlowCo
   if (noise_samples < 1) throw Error("flow action transformer: noise_samples must be >= 1");
   LayerContexts ctx = prepare(cond);
   // noise_samples noise draws per chunk share its prepared context (copies adjacent).
-  auto rep = [noise_samples](const at::Tensor& x) { return noise_samples == 1 ? x : x.repeat_interleave(noise_samples, 0); };
+  auto rep = [noise_samples](const at::Tensor& x) {
+    return noise_samples == 1 ? x : x.repeat_interleave(noise_samples, 0);
+  };
   for (auto& kv : ctx.kv) kv = {rep(kv.k), rep(kv.v)};
   for (auto& m : ctx.mask) m = rep(m);
   ctx.static_cond = rep(ctx.static_cond);
