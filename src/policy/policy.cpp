@@ -1,5 +1,6 @@
 #include "memoryvam/policy/policy.h"
 
+#include <algorithm>
 #include <chrono>
 
 #include <torch/torch.h>
@@ -94,9 +95,20 @@ Policy Policy::from_config(const core::Config& cfg, std::vector<std::string> ins
   return p;
 }
 
-Policy Policy::load(const std::string& checkpoint_path) {
+Policy Policy::load(const std::string& checkpoint_path, const std::vector<std::string>& runtime_overrides) {
   const core::CheckpointInfo info = core::read_checkpoint_info(checkpoint_path);
-  const core::Config cfg = core::Config::from_string(info.config_toml, checkpoint_path);
+  core::Config cfg = core::Config::from_string(info.config_toml, checkpoint_path);
+  // Only the runtime's own settings may change: the weights were trained for everything else.
+  static const std::vector<std::string> kRuntimeKeys = {"policy.replan_every", "policy.max_steps", "cue_gate.tau"};
+  for (const auto& o : runtime_overrides) {
+    std::string key = o.substr(0, o.find('='));
+    key.erase(key.find_last_not_of(" \t") + 1);
+    key.erase(0, key.find_first_not_of(" \t"));
+    if (std::find(kRuntimeKeys.begin(), kRuntimeKeys.end(), key) == kRuntimeKeys.end())
+      throw Error("cannot override \"" + key + "\" when loading a policy: only policy.replan_every, " +
+                  "policy.max_steps and cue_gate.tau change at run time; retrain to change the rest");
+    cfg.set(key + "=" + (o.find('=') == std::string::npos ? "" : o.substr(o.find('=') + 1)));
+  }
   PolicyModel model(cfg);
   core::load_checkpoint(checkpoint_path, *model, nullptr, /*restore_rng=*/false);
   const auto& n = model->normalizer;

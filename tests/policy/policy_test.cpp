@@ -182,3 +182,16 @@ TEST(Policy, EveryVariantAndBackboneRunsAnEpisodeStep) {
     }
   }
 }
+
+TEST(Policy, LoadAcceptsRuntimeOverridesOnly) {
+  test::TempDir dir;
+  Policy p = Policy::from_config(tiny(), {kBowl});
+  p.save(dir.file("policy.safetensors"));
+  Policy q = Policy::load(dir.file("policy.safetensors"), {"policy.replan_every=2", "cue_gate.tau = 0.8"});
+  EXPECT_EQ(q.config().replan_every, 2);
+  EXPECT_DOUBLE_EQ(q.config().tau, 0.8);
+  EXPECT_EQ(Policy::load(dir.file("policy.safetensors")).config().replan_every, p.config().replan_every);
+  // Architecture keys would not match the weights; out-of-range runtime values fail validation.
+  EXPECT_THROW(Policy::load(dir.file("policy.safetensors"), {"action_head.dim=64"}), Error);
+  EXPECT_THROW(Policy::load(dir.file("policy.safetensors"), {"policy.replan_every=99"}), Error);
+}

@@ -16,12 +16,12 @@ namespace {
 
 struct EvalArgs {
   std::string checkpoint, out = "runs/eval", variant = "full", backbone = "unet";
-  std::vector<std::string> tasks;
+  std::vector<std::string> tasks, overrides;
   int64_t episodes = 20, num_envs = 10, videos = 2;
 };
 
 void run_eval(const EvalArgs& a) {
-  policy::Policy pol = policy::Policy::load(a.checkpoint);
+  policy::Policy pol = policy::Policy::load(a.checkpoint, a.overrides);
   const auto tasks = a.tasks.empty() ? sim::task_names() : a.tasks;
   for (const auto& t : tasks) sim::find_task(t);
   core::make_dirs(a.out);
@@ -52,6 +52,9 @@ void add_eval_command(CLI::App& app) {
   auto a = std::make_shared<EvalArgs>();
   auto* cmd = app.add_subcommand("eval", "closed-loop rollouts of a Stage 2 checkpoint on membench tasks");
   cmd->add_option("--checkpoint", a->checkpoint, "Stage 2 checkpoint (.safetensors)")->required()->check(CLI::ExistingFile);
+  cmd->add_option("--set", a->overrides,
+                  "override a runtime setting of the policy: policy.replan_every, policy.max_steps or cue_gate.tau "
+                  "(repeatable), e.g. --set policy.replan_every=8");
   cmd->add_option("--tasks", a->tasks, "tasks (default: all fifteen)")->delimiter(',');
   cmd->add_option("--episodes", a->episodes, "episodes per task (seeds from eval.seed_base, disjoint from training)")
       ->capture_default_str();

@@ -82,7 +82,10 @@ class Policy {
   static Policy from_config(const core::Config& cfg, std::vector<std::string> instructions);
   /// Loads a Stage 2 checkpoint (core::save_checkpoint of a PolicyModel): config, weights, the normalizer's
   /// statistics and the vocabulary policy.instructions (empty vocabulary: any instruction is accepted).
-  static Policy load(const std::string& checkpoint_path);
+  /// `runtime_overrides` ("key=value", as core::Config::set takes) change how the loaded policy is driven, not
+  /// what it computes: only policy.replan_every, policy.max_steps and cue_gate.tau are accepted; any other key
+  /// throws mvam::Error.
+  static Policy load(const std::string& checkpoint_path, const std::vector<std::string>& runtime_overrides = {});
   /// Writes model weights + processor state + config as a checkpoint that load() reads.
   void save(const std::string& path) const;
 
