@@ -1,6 +1,7 @@
 // Env behaviour: headless GL, determinism, action semantics, observation layout and rule outcomes in the scene.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <numeric>
 
@@ -73,6 +74,38 @@ TEST(SimEnv, SameSeedSameEpisodeDifferentSeedDifferentLayout) {
   const auto p11 = c.body_pos("plate0");
   c.reset(12);
   EXPECT_NE(p11, c.body_pos("plate0"));
+}
+
+TEST(SimEnv, InitialStatesPerturbFixedLayoutsByAtMostTwoCentimetres) {
+  // LIBERO-like initial states (docs/benchmark.md): positions stay within ±2 cm of the task's nominal layout,
+  // the discrete choice (place_return's side) still varies, and the positions do vary across seeds.
+  auto expect_near_nominal = [](const std::string& task, const std::string& body, double x0, double y0) {
+    Env env(task, no_render());
+    double lo_x = 1, hi_x = -1;
+    for (uint64_t seed = 0; seed < 40; ++seed) {
+      env.reset(seed);
+      const auto p = env.body_pos(body);
+      EXPECT_NEAR(p[0], x0, 0.02 + 1e-6) << task << " " << body << " seed " << seed;
+      EXPECT_NEAR(p[1], y0, 0.02 + 1e-6) << task << " " << body << " seed " << seed;
+      lo_x = std::min(lo_x, p[0]);
+      hi_x = std::max(hi_x, p[0]);
+    }
+    EXPECT_GT(hi_x - lo_x, 0.02) << task << " " << body << ": the perturbation should span most of ±2 cm";
+  };
+  expect_near_nominal("bowl_x3", "plate0", -0.01, 0.0);
+  expect_near_nominal("toy_pickup_x1", "toy", 0.0, 0.0);
+  Env env("place_return", no_render());
+  int left = 0;
+  for (uint64_t seed = 0; seed < 40; ++seed) {
+    env.reset(seed);
+    const auto plate = env.body_pos("plate0"), toy = env.body_pos("toy");
+    EXPECT_NEAR(std::abs(plate[1]), 0.13, 0.02 + 1e-6);
+    EXPECT_NEAR(std::abs(toy[1]), 0.12, 0.02 + 1e-6);
+    EXPECT_LT(plate[1] * toy[1], 0) << "plate and toy on opposite sides, seed " << seed;
+    left += plate[1] < 0;
+  }
+  EXPECT_GT(left, 5);
+  EXPECT_LT(left, 35);
 }
 
 TEST(SimEnv, ActionsMoveTheGripperByTheDocumentedScale) {
