@@ -101,13 +101,15 @@ Policy Policy::load(const std::string& checkpoint_path, const std::vector<std::s
   // Only the runtime's own settings may change: the weights were trained for everything else.
   static const std::vector<std::string> kRuntimeKeys = {"policy.replan_every", "policy.max_steps", "cue_gate.tau"};
   for (const auto& o : runtime_overrides) {
-    std::string key = o.substr(0, o.find('='));
+    const size_t eq = o.find('=');
+    if (eq == std::string::npos) throw Error("policy override \"" + o + "\" must read key=value");
+    std::string key = o.substr(0, eq);
     key.erase(key.find_last_not_of(" \t") + 1);
     key.erase(0, key.find_first_not_of(" \t"));
     if (std::find(kRuntimeKeys.begin(), kRuntimeKeys.end(), key) == kRuntimeKeys.end())
       throw Error("cannot override \"" + key + "\" when loading a policy: only policy.replan_every, " +
                   "policy.max_steps and cue_gate.tau change at run time; retrain to change the rest");
-    cfg.set(key + "=" + (o.find('=') == std::string::npos ? "" : o.substr(o.find('=') + 1)));
+    cfg.set(key + "=" + o.substr(eq + 1));
   }
   PolicyModel model(cfg);
   core::load_checkpoint(checkpoint_path, *model, nullptr, /*restore_rng=*/false);
