@@ -4,6 +4,7 @@
 #include <chrono>
 #include <filesystem>
 #include <functional>
+#include <optional>
 #include <thread>
 
 #include <fmt/format.h>
@@ -11,8 +12,11 @@
 #include <spdlog/spdlog.h>
 #include <torch/torch.h>
 
+#include "memoryvam/backbone/frame_encoder.h"
+#include "memoryvam/backbone/image_autoencoder.h"
 #include "memoryvam/core/atomic_file.h"
 #include "memoryvam/core/error.h"
+#include "memoryvam/core/module_io.h"
 #include "memoryvam/core/safetensors.h"
 #include "memoryvam/core/seed.h"
 #include "memoryvam/core/system_info.h"
@@ -35,6 +39,7 @@
 #include "memoryvam/train/stage1.h"
 #include "memoryvam/train/stage2.h"
 #include "memoryvam/train/trainer.h"
+#include "memoryvam/train/training_data.h"
 
 namespace mvam::eval {
 
@@ -214,6 +219,21 @@ PipelineResult run_pipeline(const core::Config& base_cfg, const PipelinePlan& pl
   for (size_t i = 0; i < files.size(); ++i)
     phases.run("embed/" + plan.tasks[i], [&] { train::embed_dataset(cfg, files[i]); });
 
+  // The training data (latents through the frozen autoencoder, history embeddings), loaded once on first use
+  // for every Stage 1 and Stage 2 run below: loading takes minutes at the reproduce's 15 tasks.
+  std::optional<train::TrainingData> shared_data;
+  auto training_data = [&]() -> const train::TrainingData& {
+    if (!shared_data) {
+      backbone::ImageAutoencoder ae(backbone::ImageAutoencoderOptions::from(cfg));
+      core::load_module(*ae, ae_path);
+      ae->eval();
+      train::TrainingDataOptions dopt;
+      dopt.encoder_name = backbone::make_frame_encoder(cfg)->name();
+      shared_data = train::TrainingData::load(files, dopt, &ae);
+    }
+    return *shared_data;
+  };
+
   // 4. Stage 1 per backbone (memoryless warm start, then memory); 5. Stage 2 per variant.
   std::vector<std::string> settings = plan.variants;
   if (plan.recon_ablation) settings.push_back(kNoRecon);
@@ -221,7 +241,8 @@ PipelineResult run_pipeline(const core::Config& base_cfg, const PipelinePlan& pl
   for (const auto& b : plan.backbones) {
     const bool need_memory = std::any_of(plan.variants.begin(), plan.variants.end(), [](auto& v) { return v != "none"; });
     phases.run("stage1/" + b, [&] {
-      train::run_stage1(variant_config(cfg, b, need_memory ? "full" : "none"), files, ae_path, stage1_dir(out, b, false), {});
+      train::run_stage1(variant_config(cfg, b, need_memory ? "full" : "none"), training_data(), ae_path,
+                        stage1_dir(out, b, false), {});
     });
     // Held-out video prediction of the memoryless phase vs the memory phase (its steps come on top).
     if (need_memory && !heldout.empty())
@@ -239,7 +260,7 @@ PipelineResult run_pipeline(const core::Config& base_cfg, const PipelinePlan& pl
       });
     if (plan.recon_ablation)
       phases.run("stage1/" + b + "_norecon", [&] {
-        train::run_stage1(variant_config(cfg, b, kNoRecon), files, ae_path, stage1_dir(out, b, true), {});
+        train::run_stage1(variant_config(cfg, b, kNoRecon), training_data(), ae_path, stage1_dir(out, b, true), {});
       });
     for (const auto& v : settings) {
       if (v == kShuffled) continue;  // evaluates the full model's weights
@@ -247,7 +268,7 @@ PipelineResult run_pipeline(const core::Config& base_cfg, const PipelinePlan& pl
       vc.write(fmt::format("{}/configs/{}_{}.toml", report_dir, b, v));
       phases.run(fmt::format("stage2/{}/{}", b, v), [&] {
         const std::string s1 = train::resolve_stage1_checkpoint(stage1_dir(out, b, v == kNoRecon), vc);
-        train::run_stage2(vc, files, s1, stage2_dir(out, b, v), {});
+        train::run_stage2(vc, training_data(), s1, stage2_dir(out, b, v), {});
       });
     }
   }

@@ -198,8 +198,20 @@ TrainerOptions phase_options(const Stage1Options& o, const std::string& dir, int
 
 }  // namespace
 
-Stage1Result run_stage1(const core::Config& cfg_in, const std::vector<std::string>& files,
+Stage1Result run_stage1(const core::Config& cfg, const std::vector<std::string>& files,
                         const std::string& autoencoder_path, const std::string& out_dir, const RunBudget& budget) {
+  // Data: latents via the trained, frozen autoencoder; history embeddings from the caches.
+  backbone::ImageAutoencoder autoencoder(backbone::ImageAutoencoderOptions::from(cfg));
+  core::load_module(*autoencoder, autoencoder_path);
+  autoencoder->eval();
+  TrainingDataOptions dopt;
+  dopt.embeddings = memory::MemoryConfig::from(cfg).enabled();
+  dopt.encoder_name = backbone::make_frame_encoder(cfg)->name();
+  return run_stage1(cfg, TrainingData::load(files, dopt, &autoencoder), autoencoder_path, out_dir, budget);
+}
+
+Stage1Result run_stage1(const core::Config& cfg_in, const TrainingData& data, const std::string& autoencoder_path,
+                        const std::string& out_dir, const RunBudget& budget) {
   core::Config cfg = cfg_in;
   Stage1Options opts = Stage1Options::from(cfg);
   if (budget.max_steps > 0) opts.max_steps = budget.max_steps;
@@ -211,17 +223,9 @@ Stage1Result run_stage1(const core::Config& cfg_in, const std::vector<std::strin
     return std::max(1e-3, budget.minutes - used);
   };
   const bool with_memory = memory::MemoryConfig::from(cfg).enabled();
-
-  // Data: latents via the trained, frozen autoencoder; history embeddings from the caches.
+  require_training_data(data, with_memory, "stage1");
   core::Config none_cfg = cfg;
   none_cfg.set("run.variant=\"none\"");
-  backbone::ImageAutoencoder autoencoder(backbone::ImageAutoencoderOptions::from(cfg));
-  core::load_module(*autoencoder, autoencoder_path);
-  autoencoder->eval();
-  TrainingDataOptions dopt;
-  dopt.embeddings = with_memory;
-  dopt.encoder_name = backbone::make_frame_encoder(cfg)->name();
-  TrainingData data = TrainingData::load(files, dopt, &autoencoder);
   Stage1Result result;
 
   // Phase 1: memoryless.

@@ -178,14 +178,10 @@ std::string resolve_stage1_checkpoint(const std::string& path, const core::Confi
   return *ckpt;
 }
 
-TrainSummary run_stage2(const core::Config& cfg_in, const std::vector<std::string>& files,
-                        const std::string& stage1_checkpoint, const std::string& out_dir, const RunBudget& budget) {
-  core::Config cfg = cfg_in;
-  Stage2Options opts = Stage2Options::from(cfg);
-  if (budget.max_steps > 0) opts.max_steps = budget.max_steps;
-  const uint64_t seed = core::derive_seed(static_cast<uint64_t>(cfg.get_or<int64_t>("run.seed", 0)), "stage2");
+namespace {
 
-  // Model: the variant's PolicyModel, warm-started from Stage 1 (its autoencoder gives the latents).
+// The variant's PolicyModel, warm-started from Stage 1 (its autoencoder gives the latents).
+policy::PolicyModel stage2_model(const core::Config& cfg, const std::string& stage1_checkpoint, uint64_t seed) {
   core::seed_everything(seed);
   policy::PolicyModel model(cfg);
   WarmStartReport ws = warm_start(*model, stage1_checkpoint);
@@ -195,12 +191,15 @@ TrainSummary run_stage2(const core::Config& cfg_in, const std::vector<std::strin
   if (fresh_memory_kv) model->backbone->init_memory_from_text();
   spdlog::info("stage2: warm start from {}: {} tensors loaded, {} initialised, {} ignored", stage1_checkpoint,
                ws.loaded.size(), ws.initialised.size(), ws.ignored.size());
+  return model;
+}
 
-  // Data, statistics and vocabulary; the vocabulary goes into the config every checkpoint carries.
-  TrainingDataOptions dopt;
-  dopt.embeddings = model->has_memory();
-  dopt.encoder_name = model->frame_encoder->name();
-  TrainingData data = TrainingData::load(files, dopt, &model->autoencoder);
+TrainSummary train_stage2(core::Config cfg, policy::PolicyModel model, const TrainingData& data,
+                          const std::string& out_dir, const RunBudget& budget, uint64_t seed) {
+  Stage2Options opts = Stage2Options::from(cfg);
+  if (budget.max_steps > 0) opts.max_steps = budget.max_steps;
+  require_training_data(data, model->has_memory(), "stage2");
+  // Statistics and vocabulary; the vocabulary goes into the config every checkpoint carries.
   set_normalizer(*model, data);
   policy::set_instructions(cfg, data.instructions());
 
@@ -214,6 +213,29 @@ TrainSummary run_stage2(const core::Config& cfg_in, const std::vector<std::strin
   t.optimizer = opts.optimizer;
   t.label = "stage2 " + memory::to_string(model->memory_config.variant);
   return run_training(task, t, cfg);
+}
+
+uint64_t stage2_seed(const core::Config& cfg) {
+  return core::derive_seed(static_cast<uint64_t>(cfg.get_or<int64_t>("run.seed", 0)), "stage2");
+}
+
+}  // namespace
+
+TrainSummary run_stage2(const core::Config& cfg, const std::vector<std::string>& files,
+                        const std::string& stage1_checkpoint, const std::string& out_dir, const RunBudget& budget) {
+  const uint64_t seed = stage2_seed(cfg);
+  policy::PolicyModel model = stage2_model(cfg, stage1_checkpoint, seed);
+  TrainingDataOptions dopt;
+  dopt.embeddings = model->has_memory();
+  dopt.encoder_name = model->frame_encoder->name();
+  const TrainingData data = TrainingData::load(files, dopt, &model->autoencoder);
+  return train_stage2(cfg, model, data, out_dir, budget, seed);
+}
+
+TrainSummary run_stage2(const core::Config& cfg, const TrainingData& data, const std::string& stage1_checkpoint,
+                        const std::string& out_dir, const RunBudget& budget) {
+  const uint64_t seed = stage2_seed(cfg);
+  return train_stage2(cfg, stage2_model(cfg, stage1_checkpoint, seed), data, out_dir, budget, seed);
 }
 
 }  // namespace mvam::train

@@ -127,6 +127,17 @@ at::Tensor TrainingData::load_frames(const std::vector<std::string>& files, int6
   return at::cat(parts, 0);
 }
 
+void require_training_data(const TrainingData& data, bool need_embeddings, const std::string& who) {
+  if (data.episodes().empty()) throw Error(who + ": the training data holds no demos");
+  for (const auto& e : data.episodes()) {
+    if (!e.latents.defined())
+      throw Error(who + ": " + e.source + " has no latents; load the data with the autoencoder");
+    if (need_embeddings && !e.embeddings.defined())
+      throw Error(who + ": " + e.source + " has no history embeddings, which the memory variant needs; load the " +
+                  "data with TrainingDataOptions::embeddings (run `memoryvam embed` first)");
+  }
+}
+
 std::vector<int64_t> TrainingData::lengths() const {
   std::vector<int64_t> out;
   for (const auto& e : episodes_) out.push_back(e.length());

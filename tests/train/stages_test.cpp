@@ -268,6 +268,29 @@ TEST_F(TrainStages, Stage2NoneVariantTrainsWithoutMemory) {
   EXPECT_EQ(core::read_safetensors(s.last_checkpoint).tensors.count("model/recap.latents"), 0u);
 }
 
+// The pipeline loads its data once: Stage 1 and Stage 2 on preloaded data train exactly as from the files, and
+// data without what a variant needs is refused.
+TEST_F(TrainStages, StagesOnPreloadedDataMatchTheFileVersions) {
+  backbone::ImageAutoencoder ae(backbone::ImageAutoencoderOptions::from(cfg()));
+  core::load_module(*ae, ae_);
+  ae->eval();
+  TrainingDataOptions dopt;
+  dopt.encoder_name = backbone::make_frame_encoder(cfg())->name();
+  const TrainingData data = TrainingData::load(files_, dopt, &ae);
+  const Stage1Result a = run_stage1(cfg(), files_, ae_, dir_->file("s1_files"), {});
+  const Stage1Result b = run_stage1(cfg(), data, ae_, dir_->file("s1_data"), {});
+  ASSERT_FALSE(a.memory.losses.empty());
+  EXPECT_EQ(a.memory.losses, b.memory.losses);
+  const std::string ckpt = resolve_stage1_checkpoint(dir_->file("s1_files"), cfg());
+  const TrainSummary s = run_stage2(cfg(), files_, ckpt, dir_->file("s2_files"), {});
+  const TrainSummary t = run_stage2(cfg(), data, ckpt, dir_->file("s2_data"), {});
+  ASSERT_FALSE(s.losses.empty());
+  EXPECT_EQ(s.losses, t.losses);
+  dopt.embeddings = false;
+  const TrainingData no_history = TrainingData::load(files_, dopt, &ae);
+  EXPECT_THROW(run_stage2(cfg(), no_history, ckpt, dir_->file("s2_refused"), {}), Error);
+}
+
 // The probe logs the sampled-action error on fixed windows with the step's metrics, and a probe interval that
 // would never be logged is refused.
 TEST_F(TrainStages, Stage2ProbeLogsTheSampledActionError) {

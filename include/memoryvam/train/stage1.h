@@ -138,5 +138,9 @@ struct Stage1Result {
 /// budget.max_steps caps the memory phase's steps, budget.minutes the whole invocation.
 Stage1Result run_stage1(const core::Config& cfg, const std::vector<std::string>& files,
                         const std::string& autoencoder_path, const std::string& out_dir, const RunBudget& budget);
+/// The same on data already loaded (latents from the autoencoder at `autoencoder_path`; embeddings required
+/// for a memory variant), so that a pipeline loads its datasets once for every training run.
+Stage1Result run_stage1(const core::Config& cfg, const TrainingData& data, const std::string& autoencoder_path,
+                        const std::string& out_dir, const RunBudget& budget);
 
 }  // namespace mvam::train

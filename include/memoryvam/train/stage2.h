@@ -88,5 +88,8 @@ std::string resolve_stage1_checkpoint(const std::string& path, const core::Confi
 /// newest checkpoint when there is one.
 TrainSummary run_stage2(const core::Config& cfg, const std::vector<std::string>& files,
                         const std::string& stage1_checkpoint, const std::string& out_dir, const RunBudget& budget);
+/// The same on data already loaded; its latents must come from the autoencoder in the Stage 1 checkpoint.
+TrainSummary run_stage2(const core::Config& cfg, const TrainingData& data, const std::string& stage1_checkpoint,
+                        const std::string& out_dir, const RunBudget& budget);
 
 }  // namespace mvam::train

@@ -91,6 +91,10 @@ class TrainingData {
   std::vector<std::string> instructions_;
 };
 
+/// Throws mvam::Error naming `who` when `data` is empty, lacks latents, or lacks embeddings although
+/// `need_embeddings` (a memory variant reads the history).
+void require_training_data(const TrainingData& data, bool need_embeddings, const std::string& who);
+
 /// uint8 frames [N, H, W, 3] → float [N, 3, size, size] in [-1, 1] (area resampling when H, W differ from size).
 at::Tensor frames_for_autoencoder(const at::Tensor& frames, int64_t size);
 
