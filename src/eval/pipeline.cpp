@@ -260,6 +260,15 @@ PipelineResult run_pipeline(const core::Config& base_cfg, const PipelinePlan& pl
       });
     if (plan.recon_ablation)
       phases.run("stage1/" + b + "_norecon", [&] {
+        // The memoryless phase does not see L_recon: the ablation shares the main run's instead of repeating it.
+        const std::string own = stage1_dir(out, b, true) + "/memoryless";
+        const auto shared = train::latest_checkpoint(stage1_dir(out, b, false) + "/memoryless");
+        if (shared && !train::latest_checkpoint(own)) {
+          const fs::path dst = fs::path(own) / "checkpoints" / fs::path(*shared).filename();
+          core::make_dirs(dst.parent_path().string());
+          fs::copy_file(*shared, dst.string() + ".tmp", fs::copy_options::overwrite_existing);
+          fs::rename(dst.string() + ".tmp", dst);
+        }
         train::run_stage1(variant_config(cfg, b, kNoRecon), training_data(), ae_path, stage1_dir(out, b, true), {});
       });
     for (const auto& v : settings) {

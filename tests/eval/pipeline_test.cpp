@@ -13,6 +13,7 @@
 #include "memoryvam/eval/table.h"
 #include "memoryvam/policy/policy.h"
 #include "memoryvam/sim/task.h"
+#include "memoryvam/train/trainer.h"
 #include "support/fixture.h"
 
 namespace {
@@ -108,6 +109,28 @@ TEST(PipelineSlow, DemoRunsEndToEndAndResumes) {
   ASSERT_EQ(phases2.size(), phases.size());
   for (size_t i = 0; i < phases.size(); ++i) EXPECT_EQ(phases2[i].wall_s, phases[i].wall_s) << phases[i].name;
   EXPECT_LT(again.wall_seconds, r.wall_seconds);
+}
+
+TEST(Pipeline, ReproduceRunsEveryVariantAndSharesTheMemorylessPhase) {
+  mvam::test::TempDir dir;
+  const Config cfg = Config::load_preset("tiny");
+  auto plan = mvam::eval::PipelinePlan::from(cfg, "reproduce");
+  plan.out_dir = dir.path();
+  plan.backbones = {"unet"};
+  const auto r = mvam::eval::run_pipeline(cfg, plan);
+  EXPECT_TRUE(fs::exists(r.report_path));
+  for (const auto& p : mvam::eval::read_phases(dir.path() + "/report")) EXPECT_EQ(p.status, "done") << p.name;
+  for (const char* v : {"none", "pathway1", "pathway2", "full"})
+    EXPECT_EQ(mvam::eval::read_episodes(dir.path() + "/eval/unet_" + std::string(v) + "/bowl_plate.json").size(), 2u)
+        << v;
+  // The reconstruction ablation trains only its memory phase, warm-started from the main run's memoryless one.
+  const auto main_ckpt = mvam::train::latest_checkpoint(dir.path() + "/stage1_unet/memoryless");
+  const auto ablation_ckpt = mvam::train::latest_checkpoint(dir.path() + "/stage1_unet_norecon/memoryless");
+  ASSERT_TRUE(main_ckpt && ablation_ckpt);
+  EXPECT_EQ(fs::path(*main_ckpt).filename(), fs::path(*ablation_ckpt).filename());
+  EXPECT_EQ(fs::file_size(*main_ckpt), fs::file_size(*ablation_ckpt));
+  EXPECT_FALSE(fs::exists(dir.path() + "/stage1_unet_norecon/memoryless/metrics.jsonl"));
+  EXPECT_TRUE(mvam::train::latest_checkpoint(dir.path() + "/stage1_unet_norecon/memory").has_value());
 }
 
 }  // namespace
