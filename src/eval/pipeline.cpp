@@ -12,11 +12,8 @@
 #include <spdlog/spdlog.h>
 #include <torch/torch.h>
 
-#include "memoryvam/backbone/frame_encoder.h"
-#include "memoryvam/backbone/image_autoencoder.h"
 #include "memoryvam/core/atomic_file.h"
 #include "memoryvam/core/error.h"
-#include "memoryvam/core/module_io.h"
 #include "memoryvam/core/safetensors.h"
 #include "memoryvam/core/seed.h"
 #include "memoryvam/core/system_info.h"
@@ -223,14 +220,7 @@ PipelineResult run_pipeline(const core::Config& base_cfg, const PipelinePlan& pl
   // for every Stage 1 and Stage 2 run below: loading takes minutes at the reproduce's 15 tasks.
   std::optional<train::TrainingData> shared_data;
   auto training_data = [&]() -> const train::TrainingData& {
-    if (!shared_data) {
-      backbone::ImageAutoencoder ae(backbone::ImageAutoencoderOptions::from(cfg));
-      core::load_module(*ae, ae_path);
-      ae->eval();
-      train::TrainingDataOptions dopt;
-      dopt.encoder_name = backbone::make_frame_encoder(cfg)->name();
-      shared_data = train::TrainingData::load(files, dopt, &ae);
-    }
+    if (!shared_data) shared_data = train::load_training_data(cfg, files, ae_path, /*embeddings=*/true);
     return *shared_data;
   };
 

@@ -8,7 +8,6 @@
 #include <spdlog/spdlog.h>
 #include <torch/torch.h>
 
-#include "memoryvam/backbone/frame_encoder.h"
 #include "memoryvam/core/checkpoint.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/module_io.h"
@@ -201,13 +200,9 @@ TrainerOptions phase_options(const Stage1Options& o, const std::string& dir, int
 Stage1Result run_stage1(const core::Config& cfg, const std::vector<std::string>& files,
                         const std::string& autoencoder_path, const std::string& out_dir, const RunBudget& budget) {
   // Data: latents via the trained, frozen autoencoder; history embeddings from the caches.
-  backbone::ImageAutoencoder autoencoder(backbone::ImageAutoencoderOptions::from(cfg));
-  core::load_module(*autoencoder, autoencoder_path);
-  autoencoder->eval();
-  TrainingDataOptions dopt;
-  dopt.embeddings = memory::MemoryConfig::from(cfg).enabled();
-  dopt.encoder_name = backbone::make_frame_encoder(cfg)->name();
-  return run_stage1(cfg, TrainingData::load(files, dopt, &autoencoder), autoencoder_path, out_dir, budget);
+  const bool embeddings = memory::MemoryConfig::from(cfg).enabled();
+  return run_stage1(cfg, load_training_data(cfg, files, autoencoder_path, embeddings), autoencoder_path, out_dir,
+                    budget);
 }
 
 Stage1Result run_stage1(const core::Config& cfg_in, const TrainingData& data, const std::string& autoencoder_path,

@@ -6,7 +6,9 @@
 #include <spdlog/spdlog.h>
 #include <torch/torch.h>
 
+#include "memoryvam/backbone/frame_encoder.h"
 #include "memoryvam/core/error.h"
+#include "memoryvam/core/module_io.h"
 #include "memoryvam/data/embedding_cache.h"
 #include "memoryvam/data/hdf5_dataset.h"
 #include "memoryvam/memory/cue_gate.h"
@@ -125,6 +127,17 @@ at::Tensor TrainingData::load_frames(const std::vector<std::string>& files, int6
   }
   if (parts.empty()) throw Error("load_frames: no frames in the given datasets");
   return at::cat(parts, 0);
+}
+
+TrainingData load_training_data(const core::Config& cfg, const std::vector<std::string>& files,
+                                const std::string& autoencoder_path, bool embeddings) {
+  backbone::ImageAutoencoder autoencoder(backbone::ImageAutoencoderOptions::from(cfg));
+  core::load_module(*autoencoder, autoencoder_path);
+  autoencoder->eval();
+  TrainingDataOptions options;
+  options.embeddings = embeddings;
+  options.encoder_name = backbone::make_frame_encoder(cfg)->name();
+  return TrainingData::load(files, options, &autoencoder);
 }
 
 void require_training_data(const TrainingData& data, bool need_embeddings, const std::string& who) {

@@ -16,6 +16,7 @@
 #include <ATen/core/Tensor.h>
 
 #include "memoryvam/backbone/image_autoencoder.h"
+#include "memoryvam/core/config.h"
 #include "memoryvam/data/window_sampler.h"
 #include "memoryvam/memory/history_cache.h"
 #include "memoryvam/memory/memory_config.h"
@@ -90,6 +91,11 @@ class TrainingData {
   std::vector<TrainingEpisode> episodes_;
   std::vector<std::string> instructions_;
 };
+
+/// TrainingData::load with the preset's autoencoder read from `autoencoder_path` and the preset's frame encoder
+/// name checked against the embedding caches (read only when `embeddings`).
+TrainingData load_training_data(const core::Config& cfg, const std::vector<std::string>& files,
+                                const std::string& autoencoder_path, bool embeddings);
 
 /// Throws mvam::Error naming `who` when `data` is empty, lacks latents, or lacks embeddings although
 /// `need_embeddings` (a memory variant reads the history).
