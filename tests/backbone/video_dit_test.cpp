@@ -9,33 +9,15 @@
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/module_io.h"
 #include "support/fixture.h"
+#include "support/video_clip.h"
 
 namespace bb = mvam::backbone;
+using mvam::test::make_clip;
+using mvam::test::randomize;
 
 namespace {
 bb::VideoDiTOptions tiny_options(bool memory) {
   return bb::VideoDiTOptions::from(mvam::core::Config::load_preset("tiny"), memory);
-}
-void randomize(torch::nn::Module& m, uint64_t seed) {
-  torch::NoGradGuard g;
-  auto gen = at::detail::createCPUGenerator(seed);
-  for (auto& p : m.parameters()) p.add_(torch::randn(p.sizes(), gen, torch::kFloat) * 0.05);
-}
-struct Clip {
-  at::Tensor context, future;
-  bb::VideoConditioning cond;
-};
-Clip make_clip(const bb::VideoDiTOptions& o, int64_t b, uint64_t seed) {
-  auto gen = at::detail::createCPUGenerator(seed);
-  const auto& s = o.shape;
-  Clip c;
-  c.context = torch::randn({b, s.context_frames, s.channels, s.height, s.width}, gen, torch::kFloat) * 0.5;
-  c.future = torch::randn({b, s.future_frames, s.channels, s.height, s.width}, gen, torch::kFloat) * 0.5;
-  c.cond.text_tokens = torch::randn({b, 5, o.text_dim}, gen, torch::kFloat);
-  c.cond.text_mask = torch::ones({b, 5}, torch::kBool);
-  c.cond.memory = torch::randn({b, 4, 32}, gen, torch::kFloat);
-  c.cond.memory_mask = torch::ones({b, 4}, torch::kBool);
-  return c;
 }
 }  // namespace
 

@@ -8,37 +8,17 @@
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/module_io.h"
 #include "support/fixture.h"
+#include "support/video_clip.h"
 
 namespace bb = mvam::backbone;
+using mvam::test::make_clip;
+using mvam::test::randomize;
 
 namespace {
 bb::VideoUNetOptions tiny_options(bool memory) {
   return bb::VideoUNetOptions::from(mvam::core::Config::load_preset("tiny"), memory);
 }
-// Every parameter perturbed at random, so no zero-initialised path hides a missing effect.
-void randomize(torch::nn::Module& m, uint64_t seed) {
-  torch::NoGradGuard g;
-  auto gen = at::detail::createCPUGenerator(seed);
-  for (auto& p : m.parameters()) p.add_(torch::randn(p.sizes(), gen, torch::kFloat) * 0.05);
-}
-struct Clip {
-  at::Tensor context, future;
-  bb::VideoConditioning cond;
-};
-Clip make_clip(const bb::VideoUNetOptions& o, int64_t b, uint64_t seed) {
-  auto gen = at::detail::createCPUGenerator(seed);
-  const auto& s = o.shape;
-  Clip c;
-  c.context = torch::randn({b, s.context_frames, s.channels, s.height, s.width}, gen, torch::kFloat) * 0.5;
-  c.future = torch::randn({b, s.future_frames, s.channels, s.height, s.width}, gen, torch::kFloat) * 0.5;
-  c.cond.text_tokens = torch::randn({b, 5, o.text_dim}, gen, torch::kFloat);
-  c.cond.text_mask = torch::ones({b, 5}, torch::kBool);
-  c.cond.text_mask[0][4] = false;
-  c.cond.memory = torch::randn({b, 4, 32}, gen, torch::kFloat);  // tiny recap.dim = 32
-  c.cond.memory_mask = torch::ones({b, 4}, torch::kBool);
-  return c;
-}
-bb::NoiseDraw fixed_draw(const Clip& c, uint64_t seed) {
+bb::NoiseDraw fixed_draw(const mvam::test::VideoClip& c, uint64_t seed) {
   auto gen = at::detail::createCPUGenerator(seed);
   return {torch::randn(c.future.sizes(), gen, torch::kFloat), torch::tensor({0.3f, 2.0f}).narrow(0, 0, c.future.size(0))};
 }
