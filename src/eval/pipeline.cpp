@@ -407,7 +407,11 @@ PipelineResult run_pipeline(const core::Config& base_cfg, const PipelinePlan& pl
                   plan.demos_per_task, plan.resolution, plan.resolution, plan.eval_episodes, eval_opts.seed_base),
       fmt::format("membench runs at {} Hz; stop-ratio windows rescaled from the paper's 20 Hz to w_pre = {}, w_post = {} "
                   "frames; frames after an episode ended repeat its last frame (the robot is idle).",
-                  sim::kControlHz, win.pre, win.post)};
+                  sim::kControlHz, win.pre, win.post),
+      // The paper's headline figures (abstract), for comparison with the tables below.
+      "The paper's figures: LIBERO-Mem average success 5 % without memory and 42.5 % with MemoryVAM; on real robots "
+      "78.3 % on counting (toy pickup), 80.0 % on spatial recall (place and return) and 75.0 % on sequential tracking "
+      "(shell game)."};
   core::write_file_atomic(report_dir + "/report_meta.json", meta.dump(2));
 
   PipelineResult r;
