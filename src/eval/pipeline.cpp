@@ -132,186 +132,71 @@ std::string stop_ratio_path(const std::string& result_path) {
   return result_path.substr(0, result_path.size() - 5) + ".stop_ratio.json";
 }
 
-}  // namespace
+// What every evaluation of a pipeline run shares.
+struct EvalContext {
+  const PipelinePlan& plan;
+  const EvalOptions& opts;
+  /// Stop-ratio options at membench's control rate, and the windows they give.
+  StopRatioOptions stop;
+  StopWindows win;
+  std::string out;
+};
 
-PipelinePlan PipelinePlan::from(const core::Config& cfg, const std::string& section) {
-  if (section != "reproduce" && section != "demo")
-    throw Error("pipeline: unknown plan '" + section + "' (use reproduce or demo)");
-  const std::string s = section + ".";
-  PipelinePlan p;
-  p.name = section;
-  p.out_dir = cfg.get_or<std::string>(s + "out_dir", "runs/" + section);
-  p.tasks = get_list<std::string>(cfg, s + "tasks", sim::task_names());
-  p.variants = get_list<std::string>(cfg, s + "variants", kVariants);
-  p.backbones = get_list<std::string>(cfg, s + "backbones", kBackbones);
-  p.demos_per_task = cfg.get_or<int64_t>(s + "demos_per_task", p.demos_per_task);
-  p.resolution = static_cast<int>(cfg.get_or<int64_t>(s + "resolution", p.resolution));
-  p.eval_episodes = cfg.get_or<int64_t>(s + "eval_episodes", p.eval_episodes);
-  p.recon_ablation = cfg.get_or<bool>(s + "recon_ablation", false);
-  p.shuffled_control = cfg.get_or<bool>(s + "shuffled_control", false);
-  p.heldout_demos = cfg.get_or<int64_t>(s + "heldout_demos", 0);
-  p.overrides = get_list<std::string>(cfg, s + "overrides", {});
-  // Validate the names up front so a typo fails before hours of training.
-  for (const auto& t : p.tasks) sim::find_task(t);
-  require_in(p.variants, kVariants, section + ".variants");
-  require_in(p.backbones, kBackbones, section + ".backbones");
-  if (p.tasks.empty() || p.variants.empty() || p.backbones.empty())
-    throw Error(section + ": tasks, variants and backbones must not be empty");
-  if (p.demos_per_task < 1 || p.eval_episodes < 1 || p.heldout_demos < 0)
-    throw Error(section + ": demos_per_task and eval_episodes must be >= 1 and heldout_demos >= 0");
-  if ((p.recon_ablation || p.shuffled_control) &&
-      std::find(p.variants.begin(), p.variants.end(), "full") == p.variants.end())
-    throw Error(section + ": recon_ablation and shuffled_control need the 'full' variant");
-  return p;
+struct ReportOutput {
+  std::string path;
+  /// The plan's success table (its own tasks, every variant and backbone).
+  Table main_table;
+};
+
+// Closed-loop evaluation of one (backbone, setting): one result file per task with its stop ratios beside it;
+// tasks whose result file exists are skipped, so a killed evaluation resumes task by task.
+void evaluate_setting(const EvalContext& ctx, const std::string& b, const std::string& v) {
+  const PipelinePlan& plan = ctx.plan;
+  const EvalOptions& eval_opts = ctx.opts;
+  const StopRatioOptions& sr = ctx.stop;
+  const StopWindows& win = ctx.win;
+  const std::string& out = ctx.out;
+  const std::string dir = fmt::format("{}/eval/{}_{}", out, b, v);
+  core::make_dirs(dir);
+  std::string ckpt = *train::latest_checkpoint(stage2_dir(out, b, v));
+  if (v == kShuffled) ckpt = shuffled_checkpoint(ckpt, dir + "/policy_shuffled.safetensors");
+  policy::Policy pol = policy::Policy::load(ckpt);
+  for (const auto& task : plan.tasks) {
+    const std::string path = fmt::format("{}/{}.json", dir, task);
+    if (fs::exists(path)) continue;
+    RolloutOptions ro;
+    ro.episodes = plan.eval_episodes;
+    ro.seed_base = eval_opts.seed_base;
+    ro.num_envs = eval_opts.num_envs;
+    ro.variant = v;
+    ro.backbone = b;
+    ro.video_dir = dir + "/videos";
+    ro.videos = eval_opts.videos_per_task;
+    std::vector<at::Tensor> frames;
+    const auto episodes = run_rollouts(pol, task, ro, &frames);
+    // Stop ratio of every episode that completed its task (t* known).
+    nlohmann::json stops = nlohmann::json::array();
+    for (size_t i = 0; i < episodes.size(); ++i) {
+      const int64_t t_star = episodes[i].completion_step;
+      if (t_star < 1) continue;
+      const auto r = stop_ratio(pad_frames(frames[i], t_star + win.post + 1), t_star, sr);
+      stops.push_back({{"seed", episodes[i].seed}, {"ratio", r.ratio}, {"motion_pre", r.motion_pre},
+                       {"motion_post", r.motion_post}, {"pre_count", r.pre_count}, {"post_count", r.post_count}});
+    }
+    core::write_file_atomic(stop_ratio_path(path), stops.dump(1));
+    write_episodes_json(path, episodes);
+  }
 }
 
-PipelineResult run_pipeline(const core::Config& base_cfg, const PipelinePlan& plan) {
-  const auto t_start = Clock::now();
-  core::Config cfg = base_cfg;
-  for (const auto& o : plan.overrides) cfg.set(o);
-  const std::string out = plan.out_dir, report_dir = out + "/report";
-  core::make_dirs(out + "/data");
-  core::make_dirs(report_dir + "/configs");
-  cfg.write(report_dir + "/configs/00_base.toml");
-  Phases phases(report_dir);
-  const EvalOptions eval_opts = EvalOptions::from(cfg);
-
-  // 1. Demonstrations, one file per task.
-  std::vector<std::string> files;
-  for (const auto& task : plan.tasks) {
-    const std::string path = fmt::format("{}/data/{}.hdf5", out, task);
-    files.push_back(path);
-    phases.run("collect/" + task, [&] {
-      if (fs::exists(path)) return;
-      CollectOptions co;
-      co.episodes = plan.demos_per_task;
-      co.seed = static_cast<uint64_t>(cfg.get_or<int64_t>("run.seed", 0));
-      co.resolution = plan.resolution;
-      const auto s = collect_demonstrations(task, path, co);
-      spdlog::info("collect {}: {} demos, expert success {:.0f}%, {:.1f} s", task, s.written,
-                   100 * s.expert_success_rate(), s.seconds);
-    });
-  }
-
-  // Held-out demonstrations for video prediction, from seeds of their own.
-  std::vector<std::string> heldout;
-  for (const auto& task : plan.tasks) {
-    if (plan.heldout_demos == 0) break;
-    const std::string path = fmt::format("{}/heldout/{}.hdf5", out, task);
-    heldout.push_back(path);
-    phases.run("collect/heldout/" + task, [&] {
-      if (fs::exists(path)) return;
-      core::make_dirs(out + "/heldout");
-      CollectOptions co;
-      co.episodes = plan.heldout_demos;
-      co.seed = core::derive_seed(static_cast<uint64_t>(cfg.get_or<int64_t>("run.seed", 0)), "heldout");
-      co.resolution = plan.resolution;
-      collect_demonstrations(task, path, co);
-    });
-  }
-
-  // 2. The frozen image autoencoder, then 3. the embedding caches.
-  const std::string ae_path = out + "/autoencoder/autoencoder.safetensors";
-  phases.run("autoencoder", [&] { train::run_autoencoder_training(cfg, files, out + "/autoencoder", {}); });
-  for (size_t i = 0; i < files.size(); ++i)
-    phases.run("embed/" + plan.tasks[i], [&] { train::embed_dataset(cfg, files[i]); });
-
-  // The training data (latents through the frozen autoencoder, history embeddings), loaded once on first use
-  // for every Stage 1 and Stage 2 run below: loading takes minutes at the reproduce's 15 tasks.
-  std::optional<train::TrainingData> shared_data;
-  auto training_data = [&]() -> const train::TrainingData& {
-    if (!shared_data) shared_data = train::load_training_data(cfg, files, ae_path, /*embeddings=*/true);
-    return *shared_data;
-  };
-
-  // 4. Stage 1 per backbone (memoryless warm start, then memory); 5. Stage 2 per variant.
-  std::vector<std::string> settings = plan.variants;
-  if (plan.recon_ablation) settings.push_back(kNoRecon);
-  if (plan.shuffled_control) settings.push_back(kShuffled);
-  for (const auto& b : plan.backbones) {
-    const bool need_memory = std::any_of(plan.variants.begin(), plan.variants.end(), [](auto& v) { return v != "none"; });
-    phases.run("stage1/" + b, [&] {
-      train::run_stage1(variant_config(cfg, b, need_memory ? "full" : "none"), training_data(), ae_path,
-                        stage1_dir(out, b, false), {});
-    });
-    // Held-out video prediction of the memoryless phase vs the memory phase (its steps come on top).
-    if (need_memory && !heldout.empty())
-      phases.run("video/" + b, [&] {
-        const std::string s1 = stage1_dir(out, b, false);
-        VideoPredictionOptions vo;
-        vo.windows_per_demo(1).seed(static_cast<uint64_t>(cfg.get_or<int64_t>("run.seed", 0)));
-        // stage1.memoryless_steps = 0 leaves no memoryless phase to compare against.
-        std::vector<std::string> ckpts;
-        for (const char* phase : {"/memoryless", "/memory"})
-          if (auto c = train::latest_checkpoint(s1 + phase)) ckpts.push_back(*c);
-        const Table t = compare_video_prediction(ckpts, heldout, vo);
-        core::make_dirs(report_dir + "/tables");
-        write_table(t, report_dir + "/tables", "09_video_prediction_" + b);
-      });
-    if (plan.recon_ablation)
-      phases.run("stage1/" + b + "_norecon", [&] {
-        // The memoryless phase does not see L_recon: the ablation shares the main run's instead of repeating it.
-        const std::string own = stage1_dir(out, b, true) + "/memoryless";
-        const auto shared = train::latest_checkpoint(stage1_dir(out, b, false) + "/memoryless");
-        if (shared && !train::latest_checkpoint(own)) {
-          const fs::path dst = fs::path(own) / "checkpoints" / fs::path(*shared).filename();
-          core::make_dirs(dst.parent_path().string());
-          fs::copy_file(*shared, dst.string() + ".tmp", fs::copy_options::overwrite_existing);
-          fs::rename(dst.string() + ".tmp", dst);
-        }
-        train::run_stage1(variant_config(cfg, b, kNoRecon), training_data(), ae_path, stage1_dir(out, b, true), {});
-      });
-    for (const auto& v : settings) {
-      if (v == kShuffled) continue;  // evaluates the full model's weights
-      const core::Config vc = variant_config(cfg, b, v);
-      vc.write(fmt::format("{}/configs/{}_{}.toml", report_dir, b, v));
-      phases.run(fmt::format("stage2/{}/{}", b, v), [&] {
-        const std::string s1 = train::resolve_stage1_checkpoint(stage1_dir(out, b, v == kNoRecon), vc);
-        train::run_stage2(vc, training_data(), s1, stage2_dir(out, b, v), {});
-      });
-    }
-  }
-
-  // 6. Closed-loop evaluation: one result file per (backbone, setting, task); stop ratios beside them.
-  StopRatioOptions sr = eval_opts.stop_ratio;
-  sr.control_hz(sim::kControlHz);
-  const StopWindows win = stop_windows(sr);
-  for (const auto& b : plan.backbones)
-    for (const auto& v : settings)
-      phases.run(fmt::format("eval/{}/{}", b, v), [&] {
-        const std::string dir = fmt::format("{}/eval/{}_{}", out, b, v);
-        core::make_dirs(dir);
-        std::string ckpt = *train::latest_checkpoint(stage2_dir(out, b, v));
-        if (v == kShuffled) ckpt = shuffled_checkpoint(ckpt, dir + "/policy_shuffled.safetensors");
-        policy::Policy pol = policy::Policy::load(ckpt);
-        for (const auto& task : plan.tasks) {
-          const std::string path = fmt::format("{}/{}.json", dir, task);
-          if (fs::exists(path)) continue;
-          RolloutOptions ro;
-          ro.episodes = plan.eval_episodes;
-          ro.seed_base = eval_opts.seed_base;
-          ro.num_envs = eval_opts.num_envs;
-          ro.variant = v;
-          ro.backbone = b;
-          ro.video_dir = dir + "/videos";
-          ro.videos = eval_opts.videos_per_task;
-          std::vector<at::Tensor> frames;
-          const auto episodes = run_rollouts(pol, task, ro, &frames);
-          // Stop ratio of every episode that completed its task (t* known).
-          nlohmann::json stops = nlohmann::json::array();
-          for (size_t i = 0; i < episodes.size(); ++i) {
-            const int64_t t_star = episodes[i].completion_step;
-            if (t_star < 1) continue;
-            const auto r = stop_ratio(pad_frames(frames[i], t_star + win.post + 1), t_star, sr);
-            stops.push_back({{"seed", episodes[i].seed}, {"ratio", r.ratio}, {"motion_pre", r.motion_pre},
-                             {"motion_post", r.motion_post}, {"pre_count", r.pre_count}, {"post_count", r.post_count}});
-          }
-          core::write_file_atomic(stop_ratio_path(path), stops.dump(1));
-          write_episodes_json(path, episodes);
-        }
-      });
-
-  // 7. Tables, plots and the report.
+// Tables, plots, report_meta.json and report.md from every result file present.
+ReportOutput write_pipeline_report(const core::Config& base_cfg, const core::Config& cfg, const EvalContext& ctx,
+                                   const std::vector<std::string>& settings) {
+  const PipelinePlan& plan = ctx.plan;
+  const EvalOptions& eval_opts = ctx.opts;
+  const StopRatioOptions& sr = ctx.stop;
+  const StopWindows& win = ctx.win;
+  const std::string& out = ctx.out;
+  const std::string report_dir = out + "/report";
   std::vector<EpisodeResult> all;
   std::map<std::string, std::vector<EpisodeResult>> by_setting;
   std::map<std::string, std::vector<StopRatioResult>> stops_by_setting;
@@ -413,10 +298,161 @@ PipelineResult run_pipeline(const core::Config& base_cfg, const PipelinePlan& pl
       "78.3 % on counting (toy pickup), 80.0 % on spatial recall (place and return) and 75.0 % on sequential tracking "
       "(shell game)."};
   core::write_file_atomic(report_dir + "/report_meta.json", meta.dump(2));
+  return {write_report(report_dir), main_table};
+}
+
+}  // namespace
+
+PipelinePlan PipelinePlan::from(const core::Config& cfg, const std::string& section) {
+  if (section != "reproduce" && section != "demo")
+    throw Error("pipeline: unknown plan '" + section + "' (use reproduce or demo)");
+  const std::string s = section + ".";
+  PipelinePlan p;
+  p.name = section;
+  p.out_dir = cfg.get_or<std::string>(s + "out_dir", "runs/" + section);
+  p.tasks = get_list<std::string>(cfg, s + "tasks", sim::task_names());
+  p.variants = get_list<std::string>(cfg, s + "variants", kVariants);
+  p.backbones = get_list<std::string>(cfg, s + "backbones", kBackbones);
+  p.demos_per_task = cfg.get_or<int64_t>(s + "demos_per_task", p.demos_per_task);
+  p.resolution = static_cast<int>(cfg.get_or<int64_t>(s + "resolution", p.resolution));
+  p.eval_episodes = cfg.get_or<int64_t>(s + "eval_episodes", p.eval_episodes);
+  p.recon_ablation = cfg.get_or<bool>(s + "recon_ablation", false);
+  p.shuffled_control = cfg.get_or<bool>(s + "shuffled_control", false);
+  p.heldout_demos = cfg.get_or<int64_t>(s + "heldout_demos", 0);
+  p.overrides = get_list<std::string>(cfg, s + "overrides", {});
+  // Validate the names up front so a typo fails before hours of training.
+  for (const auto& t : p.tasks) sim::find_task(t);
+  require_in(p.variants, kVariants, section + ".variants");
+  require_in(p.backbones, kBackbones, section + ".backbones");
+  if (p.tasks.empty() || p.variants.empty() || p.backbones.empty())
+    throw Error(section + ": tasks, variants and backbones must not be empty");
+  if (p.demos_per_task < 1 || p.eval_episodes < 1 || p.heldout_demos < 0)
+    throw Error(section + ": demos_per_task and eval_episodes must be >= 1 and heldout_demos >= 0");
+  if ((p.recon_ablation || p.shuffled_control) &&
+      std::find(p.variants.begin(), p.variants.end(), "full") == p.variants.end())
+    throw Error(section + ": recon_ablation and shuffled_control need the 'full' variant");
+  return p;
+}
+
+PipelineResult run_pipeline(const core::Config& base_cfg, const PipelinePlan& plan) {
+  const auto t_start = Clock::now();
+  core::Config cfg = base_cfg;
+  for (const auto& o : plan.overrides) cfg.set(o);
+  const std::string out = plan.out_dir, report_dir = out + "/report";
+  core::make_dirs(out + "/data");
+  core::make_dirs(report_dir + "/configs");
+  cfg.write(report_dir + "/configs/00_base.toml");
+  Phases phases(report_dir);
+  const EvalOptions eval_opts = EvalOptions::from(cfg);
+
+  // 1. Demonstrations, one file per task.
+  std::vector<std::string> files;
+  for (const auto& task : plan.tasks) {
+    const std::string path = fmt::format("{}/data/{}.hdf5", out, task);
+    files.push_back(path);
+    phases.run("collect/" + task, [&] {
+      if (fs::exists(path)) return;
+      CollectOptions co;
+      co.episodes = plan.demos_per_task;
+      co.seed = static_cast<uint64_t>(cfg.get_or<int64_t>("run.seed", 0));
+      co.resolution = plan.resolution;
+      const auto s = collect_demonstrations(task, path, co);
+      spdlog::info("collect {}: {} demos, expert success {:.0f}%, {:.1f} s", task, s.written,
+                   100 * s.expert_success_rate(), s.seconds);
+    });
+  }
+
+  // Held-out demonstrations for video prediction, from seeds of their own.
+  std::vector<std::string> heldout;
+  for (const auto& task : plan.tasks) {
+    if (plan.heldout_demos == 0) break;
+    const std::string path = fmt::format("{}/heldout/{}.hdf5", out, task);
+    heldout.push_back(path);
+    phases.run("collect/heldout/" + task, [&] {
+      if (fs::exists(path)) return;
+      core::make_dirs(out + "/heldout");
+      CollectOptions co;
+      co.episodes = plan.heldout_demos;
+      co.seed = core::derive_seed(static_cast<uint64_t>(cfg.get_or<int64_t>("run.seed", 0)), "heldout");
+      co.resolution = plan.resolution;
+      collect_demonstrations(task, path, co);
+    });
+  }
+
+  // 2. The frozen image autoencoder, then 3. the embedding caches.
+  const std::string ae_path = out + "/autoencoder/autoencoder.safetensors";
+  phases.run("autoencoder", [&] { train::run_autoencoder_training(cfg, files, out + "/autoencoder", {}); });
+  for (size_t i = 0; i < files.size(); ++i)
+    phases.run("embed/" + plan.tasks[i], [&] { train::embed_dataset(cfg, files[i]); });
+
+  // The training data (latents through the frozen autoencoder, history embeddings), loaded once on first use
+  // for every Stage 1 and Stage 2 run below: loading takes minutes at the reproduce's 15 tasks.
+  std::optional<train::TrainingData> shared_data;
+  auto training_data = [&]() -> const train::TrainingData& {
+    if (!shared_data) shared_data = train::load_training_data(cfg, files, ae_path, /*embeddings=*/true);
+    return *shared_data;
+  };
+
+  // 4. Stage 1 per backbone (memoryless warm start, then memory); 5. Stage 2 per variant.
+  StopRatioOptions sr = eval_opts.stop_ratio;
+  sr.control_hz(sim::kControlHz);
+  const EvalContext ctx{plan, eval_opts, sr, stop_windows(sr), out};
+  ReportOutput report;
+  std::vector<std::string> settings = plan.variants;
+  if (plan.recon_ablation) settings.push_back(kNoRecon);
+  if (plan.shuffled_control) settings.push_back(kShuffled);
+  for (const auto& b : plan.backbones) {
+    const bool need_memory = std::any_of(plan.variants.begin(), plan.variants.end(), [](auto& v) { return v != "none"; });
+    phases.run("stage1/" + b, [&] {
+      train::run_stage1(variant_config(cfg, b, need_memory ? "full" : "none"), training_data(), ae_path,
+                        stage1_dir(out, b, false), {});
+    });
+    // Held-out video prediction of the memoryless phase vs the memory phase (its steps come on top).
+    if (need_memory && !heldout.empty())
+      phases.run("video/" + b, [&] {
+        const std::string s1 = stage1_dir(out, b, false);
+        VideoPredictionOptions vo;
+        vo.windows_per_demo(1).seed(static_cast<uint64_t>(cfg.get_or<int64_t>("run.seed", 0)));
+        // stage1.memoryless_steps = 0 leaves no memoryless phase to compare against.
+        std::vector<std::string> ckpts;
+        for (const char* phase : {"/memoryless", "/memory"})
+          if (auto c = train::latest_checkpoint(s1 + phase)) ckpts.push_back(*c);
+        const Table t = compare_video_prediction(ckpts, heldout, vo);
+        core::make_dirs(report_dir + "/tables");
+        write_table(t, report_dir + "/tables", "09_video_prediction_" + b);
+      });
+    if (plan.recon_ablation)
+      phases.run("stage1/" + b + "_norecon", [&] {
+        // The memoryless phase does not see L_recon: the ablation shares the main run's instead of repeating it.
+        const std::string own = stage1_dir(out, b, true) + "/memoryless";
+        const auto shared = train::latest_checkpoint(stage1_dir(out, b, false) + "/memoryless");
+        if (shared && !train::latest_checkpoint(own)) {
+          const fs::path dst = fs::path(own) / "checkpoints" / fs::path(*shared).filename();
+          core::make_dirs(dst.parent_path().string());
+          fs::copy_file(*shared, dst.string() + ".tmp", fs::copy_options::overwrite_existing);
+          fs::rename(dst.string() + ".tmp", dst);
+        }
+        train::run_stage1(variant_config(cfg, b, kNoRecon), training_data(), ae_path, stage1_dir(out, b, true), {});
+      });
+    for (const auto& v : settings) {
+      if (v == kShuffled) continue;  // evaluates the full model's weights
+      const core::Config vc = variant_config(cfg, b, v);
+      vc.write(fmt::format("{}/configs/{}_{}.toml", report_dir, b, v));
+      phases.run(fmt::format("stage2/{}/{}", b, v), [&] {
+        const std::string s1 = train::resolve_stage1_checkpoint(stage1_dir(out, b, v == kNoRecon), vc);
+        train::run_stage2(vc, training_data(), s1, stage2_dir(out, b, v), {});
+      });
+    }
+    // 6. Closed-loop evaluation of this backbone as soon as it is trained, then 7. the report of everything so far,
+    // so a long run has a readable report for each finished backbone.
+    for (const auto& v : settings)
+      phases.run(fmt::format("eval/{}/{}", b, v), [&] { evaluate_setting(ctx, b, v); });
+    report = write_pipeline_report(base_cfg, cfg, ctx, settings);
+  }
 
   PipelineResult r;
-  r.report_path = write_report(report_dir);
-  r.summary_markdown = to_markdown(main_table);
+  r.report_path = report.path;
+  r.summary_markdown = to_markdown(report.main_table);
   r.wall_seconds = std::chrono::duration<double>(Clock::now() - t_start).count();
   return r;
 }

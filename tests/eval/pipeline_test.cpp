@@ -1,4 +1,5 @@
 // Closed-loop rollouts on real membench tasks and the end-to-end pipeline on the tiny preset.
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
@@ -131,6 +132,26 @@ TEST(Pipeline, ReproduceRunsEveryVariantAndSharesTheMemorylessPhase) {
   EXPECT_EQ(fs::file_size(*main_ckpt), fs::file_size(*ablation_ckpt));
   EXPECT_FALSE(fs::exists(dir.path() + "/stage1_unet_norecon/memoryless/metrics.jsonl"));
   EXPECT_TRUE(mvam::train::latest_checkpoint(dir.path() + "/stage1_unet_norecon/memory").has_value());
+}
+
+TEST(Pipeline, EvaluatesEachBackboneBeforeTrainingTheNext) {
+  mvam::test::TempDir dir;
+  const Config cfg = Config::load_preset("tiny");
+  auto plan = mvam::eval::PipelinePlan::from(cfg, "reproduce");
+  plan.out_dir = dir.path();
+  plan.backbones = {"unet", "dit"};
+  plan.variants = {"none"};
+  plan.recon_ablation = plan.shuffled_control = false;
+  plan.heldout_demos = 0;
+  mvam::eval::run_pipeline(cfg, plan);
+  // phases.json lists phases in the order they first ran.
+  std::vector<std::string> names;
+  for (const auto& p : mvam::eval::read_phases(dir.path() + "/report")) names.push_back(p.name);
+  const auto at = [&](const std::string& n) { return std::find(names.begin(), names.end(), n) - names.begin(); };
+  ASSERT_LT(at("eval/dit/none"), static_cast<long>(names.size()));
+  EXPECT_LT(at("stage2/unet/none"), at("eval/unet/none"));
+  EXPECT_LT(at("eval/unet/none"), at("stage1/dit"));
+  EXPECT_LT(at("stage2/dit/none"), at("eval/dit/none"));
 }
 
 }  // namespace
