@@ -18,9 +18,11 @@
 #include "memoryvam/core/seed.h"
 #include "memoryvam/core/system_info.h"
 #include "memoryvam/data/embedding_cache.h"
+#include "memoryvam/data/hdf5_dataset.h"
 #include "memoryvam/eval/completion_timing.h"
 #include "memoryvam/eval/demonstrations.h"
 #include "memoryvam/eval/eval_config.h"
+#include "memoryvam/eval/gate_replay.h"
 #include "memoryvam/eval/memory_analysis.h"
 #include "memoryvam/eval/plot.h"
 #include "memoryvam/eval/report.h"
@@ -188,6 +190,39 @@ void evaluate_setting(const EvalContext& ctx, const std::string& b, const std::s
   }
 }
 
+// The settings whose Cue Gate is replayed on the held-out demonstrations: the full model and its ablation (Table 3b).
+std::vector<std::string> gate_replay_settings(const std::vector<std::string>& settings) {
+  std::vector<std::string> out;
+  for (const auto& v : settings)
+    if (v == "full" || v == kNoRecon) out.push_back(v);
+  return out;
+}
+
+std::string gate_replay_path(const std::string& out, const std::string& b, const std::string& v, int64_t repeat) {
+  return fmt::format("{}/eval/{}_{}/gate_replay_x{}.json", out, b, v, repeat);
+}
+
+// The slowed replay shows every frame twice (see gate_replay.h).
+constexpr int64_t kGateReplaySlowdown = 2;
+
+// Replays every held-out demonstration through one setting's policy, as recorded and slowed down.
+void replay_setting_gate(const std::string& out, const std::vector<std::string>& heldout, const std::string& b,
+                         const std::string& v) {
+  policy::Policy pol = policy::Policy::load(*train::latest_checkpoint(stage2_dir(out, b, v)));
+  for (int64_t k : {int64_t{1}, kGateReplaySlowdown}) {
+    std::vector<EpisodeResult> all;
+    for (const auto& path : heldout) {
+      auto eps = replay_gate(pol, data::read_dataset(path), k);
+      for (auto& e : eps) {
+        e.variant = v;
+        e.backbone = b;
+      }
+      all.insert(all.end(), eps.begin(), eps.end());
+    }
+    write_episodes_json(gate_replay_path(out, b, v, k), all);
+  }
+}
+
 // Tables, plots, report_meta.json and report.md from every result file present.
 ReportOutput write_pipeline_report(const core::Config& base_cfg, const core::Config& cfg, const EvalContext& ctx,
                                    const std::vector<std::string>& settings) {
@@ -246,6 +281,45 @@ ReportOutput write_pipeline_report(const core::Config& base_cfg, const core::Con
     if (!stop.empty()) write_table(stop_ratio_table(stop, sr), tables, "07_stop_ratio_" + b);
     if (plan.shuffled_control)
       write_table(shuffled_memory_table(summaries, "full", kShuffled, b, plan.tasks), tables, "08_shuffled_memory_" + b);
+    // The gate on held-out expert demonstrations, as recorded and slowed down (gate_replay.h).
+    std::vector<std::pair<std::string, std::vector<EpisodeResult>>> replay;
+    for (const auto& v : gate_replay_settings(settings))
+      for (int64_t k : {int64_t{1}, kGateReplaySlowdown}) {
+        const std::string path = gate_replay_path(out, b, v, k);
+        if (fs::exists(path))
+          replay.emplace_back(k == 1 ? v : fmt::format("{}, {}x slower", v, k), read_episodes(path));
+      }
+    if (!replay.empty()) {
+      Table t = completion_timing_table(replay, eval_opts.timing_thresholds,
+                                        "Cue Gate on held-out expert demonstrations (replayed; the policy does not act)");
+      t.notes.push_back(fmt::format("{0}x slower: every frame shown {0} times, t* scaled with it; a gate that reads the "
+                                    "task state fires near the scaled t* (Δ ≈ 0), one that counts elapsed time fires "
+                                    "at the original t* (Δ ≈ −(1 − 1/{0}) × the row's mean t*)",
+                                    kGateReplaySlowdown));
+      write_table(t, tables, "10_gate_replay_" + b);
+      // q over one counting-task demonstration, as recorded and slowed down.
+      LinePlot p;
+      for (const auto& [label, eps] : replay) {
+        if (label.rfind("full", 0) != 0 || label.find(kNoRecon) != std::string::npos) continue;
+        auto it = std::find_if(eps.begin(), eps.end(), [](const EpisodeResult& e) {
+          return e.task.find("x3") != std::string::npos && e.completion_step >= 0;
+        });
+        if (it == eps.end()) continue;
+        LineSeries ls{label, {}, it->gate_trace};
+        for (size_t t = 0; t < ls.y.size(); ++t) ls.x.push_back(static_cast<double>(t));
+        p.series.push_back(ls);
+        p.vlines.push_back(static_cast<double>(it->completion_step));
+        p.title = fmt::format("Cue Gate q on a held-out {} demonstration (seed {})", it->task, it->seed);
+      }
+      if (!p.series.empty()) {
+        p.x_label = "control step";
+        p.y_label = "q";
+        p.hlines.push_back({base_cfg.get_or<double>("cue_gate.tau", 0.5), "tau"});
+        p.y_min = 0.0;
+        p.y_max = 1.0;
+        write_line_plot(p, fmt::format("{}/03_gate_replay_{}.png", plots, b));
+      }
+    }
   }
 
   // Plots: the Cue Gate over one episode of a counting task, and the average success per setting.
@@ -447,6 +521,9 @@ PipelineResult run_pipeline(const core::Config& base_cfg, const PipelinePlan& pl
     // so a long run has a readable report for each finished backbone.
     for (const auto& v : settings)
       phases.run(fmt::format("eval/{}/{}", b, v), [&] { evaluate_setting(ctx, b, v); });
+    if (!heldout.empty())
+      for (const auto& v : gate_replay_settings(settings))
+        phases.run(fmt::format("gate/{}/{}", b, v), [&] { replay_setting_gate(out, heldout, b, v); });
     report = write_pipeline_report(base_cfg, cfg, ctx, settings);
   }
 

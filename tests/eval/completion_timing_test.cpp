@@ -31,7 +31,9 @@ TEST(CompletionTiming, EarlyLateAndNever) {
   EXPECT_EQ(*first_crossing(q, 0.5), 1);
   EXPECT_EQ(*first_crossing(q, 0.6), 1);  // ≥ threshold
   EXPECT_EQ(*completion_timing(q, 3, 0.5).abs_error, 2);  // 2 frames early
+  EXPECT_EQ(*completion_timing(q, 3, 0.5).signed_error, -2);
   EXPECT_EQ(*completion_timing(q, 2, 0.9).abs_error, 2);  // 2 frames late
+  EXPECT_EQ(*completion_timing(q, 2, 0.9).signed_error, 2);
   EXPECT_FALSE(completion_timing(q, 2, 0.95).abs_error);
   EXPECT_THROW(completion_timing(q, -1, 0.5), Error);
 }
@@ -43,19 +45,28 @@ TEST(CompletionTiming, SummaryAndTable3b) {
   EXPECT_EQ(s5.episodes, 2);
   EXPECT_EQ(s5.fired, 2);
   EXPECT_DOUBLE_EQ(s5.mean_abs_error, (0.0 + 2.0) / 2);
+  EXPECT_DOUBLE_EQ(s5.mean_signed_error, (0.0 + 2.0) / 2);  // on time, then 2 late
+  EXPECT_DOUBLE_EQ(s5.mean_t_star, 0.5);
   const auto s9 = summarize_timing(with, 0.9);
   EXPECT_EQ(s9.fired, 1);
   EXPECT_DOUBLE_EQ(s9.mean_abs_error, 1.0);
   std::vector<EpisodeResult> without{with_trace({0.2, 0.3}, 1)};
   const auto t = completion_timing_table({{"with L_recon", with}, {"without L_recon", without}});
-  ASSERT_EQ(t.columns.size(), 6u);
-  EXPECT_EQ(t.columns[2], "|Δ| @ q ≥ 0.5");
+  // setting, completed, mean t*, then (|Δ|, Δ, fired %) at 0.5 and at 0.9.
+  ASSERT_EQ(t.columns.size(), 9u);
+  EXPECT_EQ(t.columns[3], "|Δ| @ q ≥ 0.5");
+  EXPECT_EQ(t.title, kCompletionTimingTitle);
   EXPECT_DOUBLE_EQ(*t.rows[0][1].value, 2.0);
-  EXPECT_DOUBLE_EQ(*t.rows[0][2].value, 1.0);
-  EXPECT_DOUBLE_EQ(*t.rows[0][3].value, 100.0);
-  EXPECT_DOUBLE_EQ(*t.rows[0][5].value, 50.0);
-  EXPECT_TRUE(t.rows[1][2].is_missing);
-  EXPECT_DOUBLE_EQ(*t.rows[1][3].value, 0.0);
+  EXPECT_DOUBLE_EQ(*t.rows[0][2].value, 0.5);
+  EXPECT_DOUBLE_EQ(*t.rows[0][3].value, 1.0);
+  EXPECT_DOUBLE_EQ(*t.rows[0][4].value, 1.0);
+  EXPECT_DOUBLE_EQ(*t.rows[0][5].value, 100.0);
+  EXPECT_DOUBLE_EQ(*t.rows[0][6].value, 1.0);  // only the first episode reaches 0.9, one frame late
+  EXPECT_DOUBLE_EQ(*t.rows[0][7].value, 1.0);
+  EXPECT_DOUBLE_EQ(*t.rows[0][8].value, 50.0);
+  EXPECT_TRUE(t.rows[1][3].is_missing);
+  EXPECT_TRUE(t.rows[1][4].is_missing);
+  EXPECT_DOUBLE_EQ(*t.rows[1][5].value, 0.0);
 }
 
 }  // namespace

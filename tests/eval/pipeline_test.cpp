@@ -132,6 +132,12 @@ TEST(Pipeline, ReproduceRunsEveryVariantAndSharesTheMemorylessPhase) {
   EXPECT_EQ(fs::file_size(*main_ckpt), fs::file_size(*ablation_ckpt));
   EXPECT_FALSE(fs::exists(dir.path() + "/stage1_unet_norecon/memoryless/metrics.jsonl"));
   EXPECT_TRUE(mvam::train::latest_checkpoint(dir.path() + "/stage1_unet_norecon/memory").has_value());
+  // The gate of the full model and its ablation, replayed on the held-out demos as recorded and 2x slower.
+  const auto replay = mvam::eval::read_table_json(dir.path() + "/report/tables/10_gate_replay_unet.json");
+  ASSERT_EQ(replay.rows.size(), 4u);
+  EXPECT_EQ(replay.rows[1][0].display, "full, 2x slower");
+  EXPECT_DOUBLE_EQ(*replay.rows[0][1].value, 2.0);  // both held-out demos completed: t* known
+  EXPECT_DOUBLE_EQ(*replay.rows[1][2].value, 2.0 * *replay.rows[0][2].value);  // t* doubles
 }
 
 TEST(Pipeline, EvaluatesEachBackboneBeforeTrainingTheNext) {

@@ -18,6 +18,9 @@
 
 namespace mvam::eval {
 
+inline constexpr const char* kCompletionTimingTitle =
+    "Table 3b: completion timing |Δ| (frames) between the gate firing and t*";
+
 /// Index of the first value ≥ threshold, or nullopt.
 std::optional<int64_t> first_crossing(const std::vector<double>& trace, double threshold);
 
@@ -26,6 +29,8 @@ struct TimingError {
   std::optional<int64_t> fire_step;
   /// |fire_step − t*| when the gate fired.
   std::optional<int64_t> abs_error;
+  /// fire_step − t* when the gate fired: negative = early.
+  std::optional<int64_t> signed_error;
 };
 
 /// Throws mvam::Error when t_star < 0.
@@ -39,14 +44,20 @@ struct TimingSummary {
   /// Over fired episodes; NaN when none fired.
   double mean_abs_error = 0.0;
   double median_abs_error = 0.0;
+  /// Mean fire_step − t* over fired episodes (negative = early); NaN when none fired.
+  double mean_signed_error = 0.0;
+  /// Mean t* over the counted episodes; NaN when there are none.
+  double mean_t_star = 0.0;
 };
 
 /// Over the episodes that completed (others are skipped: they have no t*).
 TimingSummary summarize_timing(const std::vector<EpisodeResult>& episodes, double threshold);
 
-/// Table 3b: one row per setting (e.g. "with L_recon", "without L_recon"); per threshold the mean |Δ| in frames and
-/// the share of completed episodes where the gate fired.
+/// Table 3b: one row per setting (e.g. "with L_recon", "without L_recon"): completed episodes and their mean t*,
+/// then per threshold the mean |Δ| in frames, the mean signed Δ (fire − t*, negative = early) and the share of
+/// completed episodes where the gate fired.
 Table completion_timing_table(const std::vector<std::pair<std::string, std::vector<EpisodeResult>>>& settings,
-                              const std::vector<double>& thresholds = {0.5, 0.9});
+                              const std::vector<double>& thresholds = {0.5, 0.9},
+                              const std::string& title = kCompletionTimingTitle);
 
 }  // namespace mvam::eval

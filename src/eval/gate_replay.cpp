@@ -1,0 +1,72 @@
+#include "memoryvam/eval/gate_replay.h"
+
+#include <algorithm>
+#include <string>
+
+#include <torch/torch.h>
+
+#include "memoryvam/core/error.h"
+#include "memoryvam/sim/task.h"
+
+namespace mvam::eval {
+
+int64_t demo_completion_step(const data::Episode& demo) {
+  if (!demo.success || !demo.subgoal_progress.defined() || demo.length() == 0) return -1;
+  const auto progress = demo.subgoal_progress.to(torch::kLong);
+  const int64_t total = sim::find_task(demo.task).goal_length;
+  const auto done = (progress >= total).nonzero();
+  // subgoal_progress[t] counts after step t, so the completed state is first observed at frame t + 1.
+  return done.size(0) == 0 ? -1 : done[0][0].item<int64_t>() + 1;
+}
+
+std::vector<EpisodeResult> replay_gate(policy::Policy& policy, const std::vector<data::Episode>& demos,
+                                       int64_t repeat) {
+  if (demos.empty()) throw Error("replay_gate: no demonstrations given");
+  if (repeat < 1) throw Error("replay_gate: repeat must be >= 1, got " + std::to_string(repeat));
+  if (!policy.model()->has_memory())
+    throw Error("replay_gate: the policy has no memory and so no Cue Gate; use a pathway1, pathway2 or full checkpoint");
+  const int64_t n = static_cast<int64_t>(demos.size());
+  std::vector<std::string> instructions;
+  int64_t longest = 0;
+  for (const auto& d : demos) {
+    if (d.length() == 0) throw Error("replay_gate: an empty demonstration of " + d.task);
+    instructions.push_back(d.instruction);
+    longest = std::max(longest, d.length());
+  }
+  std::vector<EpisodeResult> out(n);
+  for (int64_t b = 0; b < n; ++b) {
+    const auto& d = demos[b];
+    auto& r = out[b];
+    r.task = d.task;
+    r.seed = static_cast<int64_t>(d.seed);
+    r.success = d.success;
+    r.subgoals_total = sim::find_task(d.task).goal_length;
+    r.subgoals_done = std::min<int64_t>(r.subgoals_total, d.subgoal_progress.max().item<int64_t>());
+    r.steps = repeat * d.length();
+    r.end_reason = EndReason::kEnvDone;
+    const int64_t t_star = demo_completion_step(d);
+    r.completion_step = t_star < 0 ? -1 : repeat * t_star;
+  }
+
+  // Lockstep over the longest replay; a finished demonstration keeps showing its last frame.
+  policy.reset(n);
+  const int64_t replan = policy.config().replan_every;
+  std::vector<policy::PolicyObservation> obs(n);
+  at::Tensor q;
+  for (int64_t s = 0; s < repeat * longest; ++s) {
+    for (int64_t b = 0; b < n; ++b) {
+      const auto& d = demos[b];
+      const int64_t i = std::min(s / repeat, d.length() - 1);
+      obs[b].agentview_rgb = d.agentview_rgb[i];
+      obs[b].proprio = torch::cat({d.ee_pos[i], d.ee_ori[i], d.gripper_states[i]}).to(torch::kFloat);
+    }
+    if (s % replan == 0) q = policy.infer_batch(obs, instructions).completion;
+    else policy.observe_batch(obs, instructions);
+    const auto qa = q.accessor<float, 1>();
+    for (int64_t b = 0; b < n; ++b)
+      if (s < out[b].steps) out[b].gate_trace.push_back(qa[b]);
+  }
+  return out;
+}
+
+}  // namespace mvam::eval
