@@ -10,13 +10,40 @@
 
 namespace mvam::eval {
 
-int64_t demo_completion_step(const data::Episode& demo) {
-  if (!demo.success || !demo.subgoal_progress.defined() || demo.length() == 0) return -1;
+namespace {
+// Frame i of a demonstration as the policy sees it: the agent view and [ee_pos, ee_ori, gripper_states].
+policy::PolicyObservation demo_observation(const data::Episode& d, int64_t i) {
+  policy::PolicyObservation o;
+  o.agentview_rgb = d.agentview_rgb[i];
+  o.proprio = torch::cat({d.ee_pos[i], d.ee_ori[i], d.gripper_states[i]}).to(torch::kFloat);
+  return o;
+}
+}  // namespace
+
+std::vector<int64_t> demo_subgoal_steps(const data::Episode& demo) {
+  std::vector<int64_t> steps;
+  if (!demo.subgoal_progress.defined()) return steps;
   const auto progress = demo.subgoal_progress.to(torch::kLong);
+  const auto p = progress.accessor<int64_t, 1>();
+  // subgoal_progress[t] counts after step t, so a subgoal is first observed done at frame t + 1.
+  for (int64_t t = 0; t < progress.size(0); ++t)
+    while (static_cast<int64_t>(steps.size()) < p[t]) steps.push_back(t + 1);
+  return steps;
+}
+
+int64_t demo_completion_step(const data::Episode& demo) {
+  if (!demo.success || demo.length() == 0) return -1;
+  const auto steps = demo_subgoal_steps(demo);
   const int64_t total = sim::find_task(demo.task).goal_length;
-  const auto done = (progress >= total).nonzero();
-  // subgoal_progress[t] counts after step t, so the completed state is first observed at frame t + 1.
-  return done.size(0) == 0 ? -1 : done[0][0].item<int64_t>() + 1;
+  return static_cast<int64_t>(steps.size()) >= total && total > 0 ? steps[total - 1] : -1;
+}
+
+at::Tensor demo_frame_embeddings(policy::Policy& policy, const data::Episode& demo) {
+  c10::InferenceMode inference;
+  std::vector<policy::PolicyObservation> obs(demo.length());
+  for (int64_t t = 0; t < demo.length(); ++t) obs[t] = demo_observation(demo, t);
+  const auto images = policy.processor().preprocess(obs, std::vector<std::string>(obs.size(), demo.instruction)).images;
+  return policy.model()->embed_frames(images);
 }
 
 std::vector<EpisodeResult> replay_gate(policy::Policy& policy, const std::vector<data::Episode>& demos,
@@ -55,10 +82,7 @@ std::vector<EpisodeResult> replay_gate(policy::Policy& policy, const std::vector
   at::Tensor q;
   for (int64_t s = 0; s < repeat * longest; ++s) {
     for (int64_t b = 0; b < n; ++b) {
-      const auto& d = demos[b];
-      const int64_t i = std::min(s / repeat, d.length() - 1);
-      obs[b].agentview_rgb = d.agentview_rgb[i];
-      obs[b].proprio = torch::cat({d.ee_pos[i], d.ee_ori[i], d.gripper_states[i]}).to(torch::kFloat);
+      obs[b] = demo_observation(demos[b], std::min(s / repeat, demos[b].length() - 1));
     }
     if (s % replan == 0) q = policy.infer_batch(obs, instructions).completion;
     else policy.observe_batch(obs, instructions);

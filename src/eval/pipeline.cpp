@@ -205,17 +205,31 @@ std::string gate_replay_path(const std::string& out, const std::string& b, const
 // The slowed replay shows every frame twice (see gate_replay.h).
 constexpr int64_t kGateReplaySlowdown = 2;
 
-// Replays every held-out demonstration through one setting's policy, as recorded and slowed down.
+// Replays every held-out demonstration through one setting's policy, as recorded and slowed down. For the full
+// model, also the decision-critical frames of the first held-out ×3 demonstration (each placement's return to the
+// plate looks alike; only memory tells them apart) next to the gate's q there.
 void replay_setting_gate(const std::string& out, const std::vector<std::string>& heldout, const std::string& b,
                          const std::string& v) {
   policy::Policy pol = policy::Policy::load(*train::latest_checkpoint(stage2_dir(out, b, v)));
   for (int64_t k : {int64_t{1}, kGateReplaySlowdown}) {
     std::vector<EpisodeResult> all;
     for (const auto& path : heldout) {
-      auto eps = replay_gate(pol, data::read_dataset(path), k);
-      for (auto& e : eps) {
-        e.variant = v;
-        e.backbone = b;
+      const auto demos = data::read_dataset(path);
+      auto eps = replay_gate(pol, demos, k);
+      for (size_t i = 0; i < eps.size(); ++i) {
+        eps[i].variant = v;
+        eps[i].backbone = b;
+        const auto steps = demo_subgoal_steps(demos[i]);
+        if (k != 1 || v != "full" || demos[i].task.find("x3") == std::string::npos || steps.size() < 3 ||
+            fs::exists(out + "/report/tables/11_critical_frames_" + b + ".json"))
+          continue;
+        std::vector<std::string> labels;
+        for (size_t j = 0; j < steps.size(); ++j) labels.push_back(fmt::format("subgoal {}/{}", j + 1, steps.size()));
+        Table t = critical_frame_table(demo_frame_embeddings(pol, demos[i]), eps[i].gate_trace, steps, labels);
+        t.title = fmt::format("Decision-critical frames of a held-out {} demonstration (seed {}, {} full): frame "
+                              "similarity vs the gate's q",
+                              demos[i].task, demos[i].seed, b);
+        write_table(t, out + "/report/tables", "11_critical_frames_" + b);
       }
       all.insert(all.end(), eps.begin(), eps.end());
     }
@@ -309,7 +323,8 @@ ReportOutput write_pipeline_report(const core::Config& base_cfg, const core::Con
         for (size_t t = 0; t < ls.y.size(); ++t) ls.x.push_back(static_cast<double>(t));
         p.series.push_back(ls);
         p.vlines.push_back(static_cast<double>(it->completion_step));
-        p.title = fmt::format("Cue Gate q on a held-out {} demonstration (seed {})", it->task, it->seed);
+        p.title = fmt::format("Cue Gate q on a held-out {} demonstration (seed {})", it->task,
+                              static_cast<uint64_t>(it->seed));  // demo seeds are derived 64-bit values
       }
       if (!p.series.empty()) {
         p.x_label = "control step";

@@ -54,6 +54,26 @@ TEST(GateReplay, CompletionStepIsTheFrameAfterTheLastSubgoal) {
   EXPECT_EQ(demo_completion_step(make_demo(8, -1, 1)), -1);  // never completed
 }
 
+TEST(GateReplay, SubgoalStepsFollowTheRecordedProgress) {
+  auto d = make_demo(8, -1, 1);
+  d.subgoal_progress = torch::tensor({0, 0, 1, 1, 3, 3, 3, 3}, torch::kInt);  // two subgoals counted on one step
+  EXPECT_EQ(demo_subgoal_steps(d), (std::vector<int64_t>{3, 5, 5}));
+}
+
+TEST(GateReplay, FrameEmbeddingsOnePerFrame) {
+  auto policy = tiny_policy("full", 0.0, 2);
+  const auto d = make_demo(5, 3, 4);
+  const auto x = demo_frame_embeddings(policy, d);
+  ASSERT_EQ(x.dim(), 2);
+  EXPECT_EQ(x.size(0), 5);
+  // The same frames the runtime would embed one by one.
+  std::vector<policy::PolicyObservation> one(1);
+  one[0].agentview_rgb = d.agentview_rgb[2];
+  one[0].proprio = torch::zeros({8});
+  const auto img = policy.processor().preprocess(one, {d.instruction}).images;
+  EXPECT_TRUE(mvam::test::all_close(x[2], policy.model()->embed_frames(img)[0], 1e-5));
+}
+
 TEST(GateReplay, SlowedReplayStretchesTraceAndCompletion) {
   auto policy = tiny_policy("full", /*gate_bias=*/8.0, /*replan_every=*/2);
   const std::vector<data::Episode> demos{make_demo(6, 3, 1), make_demo(9, 6, 2)};

@@ -21,8 +21,13 @@
 
 namespace mvam::eval {
 
+/// The frame at which each subgoal first counted, in order (as many as the demonstration satisfied).
+std::vector<int64_t> demo_subgoal_steps(const data::Episode& demo);
 /// t* of a demonstration (frame index), or -1 when it never completed its task.
 int64_t demo_completion_step(const data::Episode& demo);
+
+/// The frame embeddings [T, D] the policy's frame encoder gives a demonstration (the history entries x_t).
+at::Tensor demo_frame_embeddings(policy::Policy& policy, const data::Episode& demo);
 
 /// Replays demonstrations of one or more tasks in lockstep, one batched policy call per step, each frame shown
 /// `repeat` times. One EpisodeResult per demonstration: gate_trace [repeat·T] q per step, completion_step repeat·t*
