@@ -14,6 +14,7 @@ void WindowOptions::validate() const {
   if (context() < 1 || horizon() < 1 || stride() < 1)
     throw Error("WindowOptions: context, horizon and stride must be >= 1");
   if (w_eos() < 0) throw Error("WindowOptions: w_eos must be >= 0");
+  if (!(history_stretch_max() >= 1.0)) throw Error("WindowOptions: history_stretch_max must be >= 1");
 }
 
 Window make_window(int64_t episode, int64_t length, int64_t t, const WindowOptions& o) {
@@ -61,6 +62,12 @@ std::vector<Window> WindowSampler::sample(int64_t step, int64_t batch) const {
     const auto it = std::upper_bound(offsets_.begin(), offsets_.end(), f) - 1;
     const int64_t e = it - offsets_.begin();
     out.push_back(make_window(e, lengths_[static_cast<size_t>(e)], f - *it, options_));
+  }
+  // Drawn after the frames, and only when enabled, so the windows themselves do not depend on it.
+  if (options_.history_stretch_max() > 1.0) {
+    const at::Tensor u = at::rand({batch}, gen, at::kDouble);
+    for (int64_t b = 0; b < batch; ++b)
+      out[b].history_stretch = 1.0 + (options_.history_stretch_max() - 1.0) * u[b].item<double>();
   }
   return out;
 }

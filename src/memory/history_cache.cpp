@@ -1,6 +1,7 @@
 #include "memoryvam/memory/history_cache.h"
 
 #include <algorithm>
+#include <cmath>
 
 #include <torch/torch.h>
 
@@ -39,6 +40,17 @@ std::vector<int64_t> select_frames(int64_t n, int64_t cap, OverflowPolicy policy
   // Uniform: round(i·(n−1)/(cap−1)); distinct because the spacing exceeds one frame.
   for (int64_t i = 0; i < cap; ++i) keep.push_back((2 * i * (n - 1) + (cap - 1)) / (2 * (cap - 1)));
   return keep;
+}
+
+at::Tensor stretch_history(const at::Tensor& history, double factor) {
+  if (!(factor >= 1.0)) throw Error("stretch_history: factor must be >= 1, got " + std::to_string(factor));
+  const int64_t L = history.size(0);
+  if (L == 0) throw Error("stretch_history: empty history");
+  const int64_t stretched = std::max<int64_t>(L, std::llround(static_cast<double>(L) * factor));
+  if (stretched == L) return history;
+  // Integer arithmetic: row i shows frame floor(i·L / L'), which ends exactly at frame L − 1.
+  const at::Tensor idx = at::div(at::arange(stretched, at::kLong) * L, stretched, "floor");
+  return history.index_select(0, idx);
 }
 
 HistoryBatch pad_histories(const std::vector<at::Tensor>& histories, int64_t length, OverflowPolicy policy) {

@@ -57,6 +57,7 @@ void HistoryOptions::validate() const {
   if (t_hist() < 2) throw Error("history.t_hist = " + std::to_string(t_hist()) + ": must be at least 2");
   if (t_max() < 2) throw Error("history.t_max = " + std::to_string(t_max()) + ": must be at least 2");
   if (!(sigma_clip() >= 0.0)) throw Error("history.sigma_clip must be >= 0");
+  if (!(time_stretch_max() >= 1.0)) throw Error("history.time_stretch_max must be >= 1 (1 = off)");
 }
 
 void RecapOptions::validate() const {
@@ -119,6 +120,7 @@ MemoryConfig MemoryConfig::from(const core::Config& cfg) {
       .t_hist(cfg.get_or<int64_t>("history.t_hist", h.t_hist()))
       .t_max(cfg.get_or<int64_t>("history.t_max", h.t_max()))
       .sigma_clip(cfg.get_or<double>("history.sigma_clip", h.sigma_clip()))
+      .time_stretch_max(cfg.get_or<double>("history.time_stretch_max", h.time_stretch_max()))
       .tokens_per_frame(cfg.get_or<int64_t>("history.tokens_per_frame", h.tokens_per_frame()))
       .overflow(parse_overflow_policy(cfg.get_or<std::string>("history.overflow", "keep_first_recent")));
 

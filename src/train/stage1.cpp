@@ -120,7 +120,8 @@ data::WindowOptions window_options(const Stage1ModelImpl& model, int64_t frame_s
       .horizon(vs.future_frames)
       .stride(frame_stride)
       .w_eos(model.memory_config.gate.w_eos())
-      .seed(seed);
+      .seed(seed)
+      .history_stretch_max(model.memory_config.history.time_stretch_max());
 }
 
 Stage1Task::Stage1Task(Stage1Model model, const TrainingData& data, Stage1Options options, uint64_t seed)

@@ -95,12 +95,15 @@ Stage2Task::Stage2Task(policy::PolicyModel model, const TrainingData& data, Stag
                                    .horizon(model_->backbone->video_shape().future_frames)
                                    .stride(options_.frame_stride)
                                    .w_eos(model_->memory_config.gate.w_eos())
-                                   .seed(seed)),
+                                   .seed(seed)
+                                   .history_stretch_max(model_->memory_config.history.time_stretch_max())),
       seed_(seed) {
   text_ = model_->text_encoder->encode(data.instructions());
   // The probe's windows: fixed for the whole run (and across resumes).
   if (options_.probe_every > 0) {
-    const auto probe_options = data::WindowOptions(sampler_.options()).seed(core::derive_seed(seed, "stage2/probe"));
+    // The probe reads histories as recorded.
+    const auto probe_options =
+        data::WindowOptions(sampler_.options()).seed(core::derive_seed(seed, "stage2/probe")).history_stretch_max(1.0);
     data::WindowSampler probe_sampler(data.lengths(), probe_options);
     probe_windows_ = probe_sampler.sample(0, options_.probe_windows);
   }

@@ -12,6 +12,7 @@
 #include "memoryvam/data/embedding_cache.h"
 #include "memoryvam/data/hdf5_dataset.h"
 #include "memoryvam/memory/cue_gate.h"
+#include "memoryvam/memory/history_cache.h"
 
 namespace mvam::train {
 
@@ -185,8 +186,10 @@ WindowBatch TrainingData::batch(const std::vector<data::Window>& windows, const 
     }
     std::vector<uint8_t> valid(w.future_valid.begin(), w.future_valid.end());
     fut_valid.push_back(at::tensor(valid, at::kByte).to(at::kBool));
-    // History: frames 0..t of the cached embeddings (the memory area applies the cap).
-    if (e.embeddings.defined()) hist.push_back(e.embeddings.narrow(0, 0, w.history_length));
+    // History: frames 0..t of the cached embeddings, slowed down when the window says so (the memory area applies
+    // the cap).
+    if (e.embeddings.defined())
+      hist.push_back(memory::stretch_history(e.embeddings.narrow(0, 0, w.history_length), w.history_stretch));
     // Action chunk a_t .. a_{t+H_a-1}, the last action repeated past the episode end.
     if (action_horizon > 0) {
       at::Tensor idx = at::arange(w.t, w.t + action_horizon, at::kLong).clamp_max(T - 1);

@@ -1,4 +1,5 @@
 // Window sampler: boundaries, masks and labels on hand-made episodes.
+#include <algorithm>
 #include <map>
 
 #include "memoryvam/core/error.h"
@@ -81,6 +82,24 @@ TEST(DataWindowSampler, DrawsAreDeterministicPerStepAndCoverFramesUniformly) {
     }
   const double share = static_cast<double>(per_episode[1]) / static_cast<double>(n);
   EXPECT_NEAR(share, 0.75, 5 * std::sqrt(0.75 * 0.25 / n));
+}
+
+TEST(DataWindowSampler, HistoryStretchIsDrawnOnlyWhenEnabled) {
+  WindowSampler plain({30, 40}, opts());
+  for (const auto& w : plain.sample(3, 32)) EXPECT_EQ(w.history_stretch, 1.0);
+  WindowSampler stretched({30, 40}, WindowOptions(opts()).history_stretch_max(2.0));
+  const auto a = stretched.sample(3, 32), b = stretched.sample(3, 32), c = plain.sample(3, 32);
+  double lo = 2.0, hi = 1.0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i].history_stretch, b[i].history_stretch);  // deterministic per step
+    EXPECT_EQ(a[i].t, c[i].t);                              // the same frames as without it
+    lo = std::min(lo, a[i].history_stretch);
+    hi = std::max(hi, a[i].history_stretch);
+  }
+  EXPECT_GE(lo, 1.0);
+  EXPECT_LE(hi, 2.0);
+  EXPECT_GT(hi - lo, 0.5);  // spread over the range
+  EXPECT_THROW(WindowSampler({3}, WindowOptions().history_stretch_max(0.5)), mvam::Error);
 }
 
 TEST(DataWindowSampler, RejectsBadOptionsAndEmptyData) {

@@ -16,6 +16,18 @@ double max_diff_valid(const HistoryBatch& a, const HistoryBatch& b) {
   return (a.embeddings - b.embeddings).abs().max().item<double>();
 }
 
+TEST(HistoryCache, StretchHistoryRepeatsFramesAndEndsOnTheCurrentOne) {
+  const at::Tensor x = torch::arange(4, torch::kFloat).unsqueeze(1).repeat({1, 3});  // row i = i
+  EXPECT_TRUE(torch::equal(stretch_history(x, 1.0), x));
+  const at::Tensor twice = stretch_history(x, 2.0);
+  EXPECT_TRUE(torch::equal(twice.select(1, 0), torch::tensor({0, 0, 1, 1, 2, 2, 3, 3}, torch::kFloat)));
+  // L = 4, factor 1.5: 6 rows, frame floor(i·4/6) = 0 0 1 2 2 3.
+  EXPECT_TRUE(torch::equal(stretch_history(x, 1.5).select(1, 0), torch::tensor({0, 0, 1, 2, 2, 3}, torch::kFloat)));
+  EXPECT_EQ(stretch_history(x, 1.1).size(0), 4);  // rounds back to the recorded length
+  EXPECT_THROW(stretch_history(x, 0.9), Error);
+  EXPECT_THROW(stretch_history(torch::zeros({0, 3}), 2.0), Error);
+}
+
 TEST(HistoryCache, SelectFramesPolicies) {
   EXPECT_EQ(select_frames(3, 5, OverflowPolicy::kKeepFirstRecent), (Idx{0, 1, 2}));
   EXPECT_EQ(select_frames(0, 5, OverflowPolicy::kUniform), Idx{});

@@ -14,6 +14,8 @@
 #include "memoryvam/core/safetensors.h"
 #include "memoryvam/core/seed.h"
 #include "memoryvam/data/embedding_cache.h"
+#include "memoryvam/data/window_sampler.h"
+#include "memoryvam/memory/memory_config.h"
 #include "memoryvam/policy/policy.h"
 #include "memoryvam/train/autoencoder_trainer.h"
 #include "memoryvam/train/embed.h"
@@ -116,6 +118,22 @@ TEST_F(TrainStages, Stage1MemoryParametersGetTenTimesTheLearningRate) {
   GroupedOptimizer opt(groups, o);
   EXPECT_DOUBLE_EQ(opt.lr("memory"), 2e-3);
   EXPECT_FALSE(model->autoencoder->parameters()[0].requires_grad());
+}
+
+// history.time_stretch_max: the batch's histories are the recorded ones replayed slower; the rest is unchanged.
+TEST_F(TrainStages, StretchedWindowsLengthenOnlyTheHistory) {
+  TrainingDataOptions dopt;
+  dopt.encoder_name = backbone::make_frame_encoder(cfg())->name();
+  const TrainingData data = TrainingData::load(files_, dopt, nullptr);
+  const memory::HistoryOptions h = memory::MemoryConfig::from(cfg()).history;
+  data::Window w = data::make_window(0, data.lengths()[0], 5, data::WindowOptions());
+  const WindowBatch plain = data.batch({w}, h, 8, 10);
+  w.history_stretch = 2.0;
+  const WindowBatch slow = data.batch({w}, h, 8, 10);
+  EXPECT_EQ(plain.history.mask.sum().item<int64_t>(), 6);
+  EXPECT_EQ(slow.history.mask.sum().item<int64_t>(), 12);
+  EXPECT_TRUE(torch::equal(slow.actions, plain.actions));
+  EXPECT_TRUE(torch::equal(slow.complete, plain.complete));
 }
 
 TEST_F(TrainStages, Stage1LossDecreasesWhenOverfittingOneBatch) {

@@ -26,6 +26,7 @@ void add_demo_command(CLI::App& app);
 void add_reproduce_command(CLI::App& app);
 void add_eval_command(CLI::App& app);
 void add_eval_video_command(CLI::App& app);
+void add_eval_gate_command(CLI::App& app);
 /// `bench policy` (creates the `bench` group when it does not exist yet).
 void add_bench_policy_command(CLI::App& app);
 void add_collect_command(CLI::App& app);

@@ -31,8 +31,10 @@ struct WindowOptions {
   TORCH_ARG(int64_t, w_eos) = 10;
   /// Base seed of the per-step draws.
   TORCH_ARG(uint64_t, seed) = 0;
+  /// Largest history slowdown drawn per window (history.time_stretch_max); 1 = none drawn.
+  TORCH_ARG(double, history_stretch_max) = 1.0;
  public:  // TORCH_ARG leaves the access private
-  /// Throws mvam::Error unless context, horizon, stride >= 1 and w_eos >= 0.
+  /// Throws mvam::Error unless context, horizon, stride >= 1, w_eos >= 0 and history_stretch_max >= 1.
   void validate() const;
 };
 
@@ -53,6 +55,8 @@ struct Window {
   int64_t episode_length = 0;
   /// Cue Gate label: t lies in the last w_eos frames.
   bool complete = false;
+  /// Slowdown the history is replayed at (memory::stretch_history); 1 = as recorded.
+  double history_stretch = 1.0;
 };
 
 /// The window at frame t of an episode with `length` frames. Throws mvam::Error when t is outside [0, length).

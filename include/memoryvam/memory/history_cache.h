@@ -41,6 +41,11 @@ struct HistoryBatch {
 /// Indices (ascending, within 0..n−1) of the frames kept when n frames exceed `cap` (all of them when n ≤ cap).
 std::vector<int64_t> select_frames(int64_t n, int64_t cap, OverflowPolicy policy);
 
+/// The history [L, ...] as a run `factor` times slower would have recorded it: round(L·factor) rows (at least L),
+/// row i = frame ⌊i·L / L'⌋, so every frame repeats about `factor` times and the last row is the current frame.
+/// Throws mvam::Error when factor < 1 or the history is empty.
+at::Tensor stretch_history(const at::Tensor& history, double factor);
+
 /// Pads / truncates episode histories to exactly `length` slots (training: length = t_max).
 /// histories[b] is [T_b, D_clip] or [T_b, P, D_clip] (T_b may be 0); frames are chosen by select_frames(T_b,
 /// length, policy) and keep their original index as frame_index. All histories must share P and D_clip.

@@ -52,9 +52,14 @@ struct HistoryOptions {
   /// Visual tokens per frame P (1: one global embedding per frame).
   TORCH_ARG(int64_t, tokens_per_frame) = 1;
   TORCH_ARG(OverflowPolicy, overflow) = OverflowPolicy::kKeepFirstRecent;
+  /// Training only: each window's history is replayed at a random slowdown s ∈ [1, time_stretch_max] (every frame
+  /// repeated about s times, stretch_history), so elapsed time stops telling how far the task has come. 1 = off
+  /// (the paper).
+  TORCH_ARG(double, time_stretch_max) = 1.0;
 
  public:  // TORCH_ARG leaves the access private
-  /// Throws mvam::Error unless every size is positive, t_hist ≥ 2, t_max ≥ 2 and sigma_clip ≥ 0.
+  /// Throws mvam::Error unless every size is positive, t_hist ≥ 2, t_max ≥ 2, sigma_clip ≥ 0 and
+  /// time_stretch_max ≥ 1.
   void validate() const;
 };
 

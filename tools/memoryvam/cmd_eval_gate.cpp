@@ -1,0 +1,53 @@
+// memoryvam eval-gate: the Cue Gate of a Stage 2 checkpoint on recorded demonstrations, as recorded and slowed
+// down (eval/gate_replay.h): gate timing without needing a policy that completes tasks.
+#include <fmt/format.h>
+
+#include "commands.h"
+#include "memoryvam/core/atomic_file.h"
+#include "memoryvam/data/hdf5_dataset.h"
+#include "memoryvam/eval/completion_timing.h"
+#include "memoryvam/eval/gate_replay.h"
+#include "memoryvam/eval/table.h"
+#include "memoryvam/policy/policy.h"
+#include "memoryvam/train/training_data.h"
+
+namespace mvam::cli {
+
+void add_eval_gate_command(CLI::App& app) {
+  struct Args {
+    std::string checkpoint, out = "runs/eval_gate";
+    std::vector<std::string> data;
+    std::vector<int64_t> slowdowns{1, 2};
+    std::vector<double> thresholds{0.5, 0.9};
+  };
+  auto a = std::make_shared<Args>();
+  auto* cmd = app.add_subcommand("eval-gate", "Cue Gate timing of a Stage 2 checkpoint on recorded demonstrations");
+  cmd->add_option("--checkpoint", a->checkpoint, "Stage 2 checkpoint with memory (.safetensors)")
+      ->required()->check(CLI::ExistingFile);
+  cmd->add_option("--data", a->data, "held-out .hdf5 datasets or folders of them")->required();
+  cmd->add_option("--slowdown", a->slowdowns, "replay speeds: every frame shown k times")
+      ->delimiter(',')->capture_default_str();
+  cmd->add_option("--thresholds", a->thresholds, "q thresholds")->delimiter(',')->capture_default_str();
+  cmd->add_option("--out", a->out, "output folder (gate_replay.md, .csv, .json; episodes_x<k>.json)")
+      ->capture_default_str();
+  cmd->callback([a] {
+    policy::Policy pol = policy::Policy::load(a->checkpoint);
+    const auto files = train::expand_dataset_paths(a->data);
+    core::make_dirs(a->out);
+    std::vector<std::pair<std::string, std::vector<eval::EpisodeResult>>> rows;
+    for (int64_t k : a->slowdowns) {
+      std::vector<eval::EpisodeResult> all;
+      for (const auto& f : files) {
+        auto eps = eval::replay_gate(pol, data::read_dataset(f), k);
+        all.insert(all.end(), eps.begin(), eps.end());
+      }
+      eval::write_episodes_json(fmt::format("{}/episodes_x{}.json", a->out, k), all);
+      rows.emplace_back(k == 1 ? "as recorded" : fmt::format("{}x slower", k), std::move(all));
+    }
+    const eval::Table t = eval::completion_timing_table(rows, a->thresholds, "Cue Gate on recorded demonstrations");
+    eval::write_table(t, a->out, "gate_replay");
+    fmt::print("{}\nresults: {}/gate_replay.md (.csv, .json)\n", eval::to_markdown(t), a->out);
+  });
+}
+
+}  // namespace mvam::cli
