@@ -293,7 +293,7 @@ ReportOutput write_pipeline_report(const core::Config& base_cfg, const core::Con
     for (const auto& v : settings)
       if (stops_by_setting.count(b + "/" + v)) stop.emplace_back(v, stops_by_setting[b + "/" + v]);
     if (!stop.empty()) write_table(stop_ratio_table(stop, sr), tables, "07_stop_ratio_" + b);
-    if (plan.shuffled_control)
+    if (plan.shuffled_control && by_setting.count(b + "/" + kShuffled))
       write_table(shuffled_memory_table(summaries, "full", kShuffled, b, plan.tasks), tables, "08_shuffled_memory_" + b);
     // The gate on held-out expert demonstrations, as recorded and slowed down (gate_replay.h).
     std::vector<std::pair<std::string, std::vector<EpisodeResult>>> replay;
