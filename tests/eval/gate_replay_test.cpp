@@ -74,7 +74,7 @@ TEST(GateReplay, FrameEmbeddingsOnePerFrame) {
   EXPECT_TRUE(mvam::test::all_close(x[2], policy.model()->embed_frames(img)[0], 1e-5));
 }
 
-TEST(GateReplay, SlowedReplayStretchesTraceAndCompletion) {
+TEST(GateReplay, RepeatedFramesStretchTraceAndCompletion) {
   auto policy = tiny_policy("full", /*gate_bias=*/8.0, /*replan_every=*/2);
   const std::vector<data::Episode> demos{make_demo(6, 3, 1), make_demo(9, 6, 2)};
   for (int64_t k : {1, 3}) {
