@@ -33,7 +33,6 @@ void add_eval_gate_command(CLI::App& app) {
   cmd->callback([a] {
     policy::Policy pol = policy::Policy::load(a->checkpoint);
     const auto files = train::expand_dataset_paths(a->data);
-    core::make_dirs(a->out);
     std::vector<std::pair<std::string, std::vector<eval::EpisodeResult>>> rows;
     for (int64_t k : a->slowdowns) {
       std::vector<eval::EpisodeResult> all;
@@ -41,9 +40,12 @@ void add_eval_gate_command(CLI::App& app) {
         auto eps = eval::replay_gate(pol, data::read_dataset(f), k);
         all.insert(all.end(), eps.begin(), eps.end());
       }
-      eval::write_episodes_json(fmt::format("{}/episodes_x{}.json", a->out, k), all);
       rows.emplace_back(k == 1 ? "as recorded" : fmt::format("{}x slower", k), std::move(all));
     }
+    // Nothing is written until every replay has run.
+    core::make_dirs(a->out);
+    for (size_t i = 0; i < rows.size(); ++i)
+      eval::write_episodes_json(fmt::format("{}/episodes_x{}.json", a->out, a->slowdowns[i]), rows[i].second);
     const eval::Table t = eval::completion_timing_table(rows, a->thresholds, "Cue Gate on recorded demonstrations");
     eval::write_table(t, a->out, "gate_replay");
     fmt::print("{}\nresults: {}/gate_replay.md (.csv, .json)\n", eval::to_markdown(t), a->out);
