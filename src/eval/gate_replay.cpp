@@ -68,7 +68,7 @@ std::vector<EpisodeResult> replay_gate(policy::Policy& policy, const std::vector
     r.seed = static_cast<int64_t>(d.seed);
     r.success = d.success;
     r.subgoals_total = sim::find_task(d.task).goal_length;
-    r.subgoals_done = std::min<int64_t>(r.subgoals_total, d.subgoal_progress.max().item<int64_t>());
+    r.subgoals_done = std::min<int64_t>(r.subgoals_total, static_cast<int64_t>(demo_subgoal_steps(d).size()));
     r.steps = repeat * d.length();
     r.end_reason = EndReason::kEnvDone;
     const int64_t t_star = demo_completion_step(d);
