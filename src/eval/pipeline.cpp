@@ -482,7 +482,7 @@ PipelineResult run_pipeline(const core::Config& base_cfg, const PipelinePlan& pl
     return *shared_data;
   };
 
-  // 4. Stage 1 per backbone (memoryless warm start, then memory); 5. Stage 2 per variant.
+  // What every evaluation shares: stop-ratio windows at membench's control rate; the settings beyond the variants.
   StopRatioOptions sr = eval_opts.stop_ratio;
   sr.control_hz(sim::kControlHz);
   const EvalContext ctx{plan, eval_opts, sr, stop_windows(sr), out};
@@ -490,6 +490,7 @@ PipelineResult run_pipeline(const core::Config& base_cfg, const PipelinePlan& pl
   std::vector<std::string> settings = plan.variants;
   if (plan.recon_ablation) settings.push_back(kNoRecon);
   if (plan.shuffled_control) settings.push_back(kShuffled);
+  // 4. Stage 1 per backbone (memoryless warm start, then memory); 5. Stage 2 per variant.
   for (const auto& b : plan.backbones) {
     const bool need_memory = std::any_of(plan.variants.begin(), plan.variants.end(), [](auto& v) { return v != "none"; });
     phases.run("stage1/" + b, [&] {
