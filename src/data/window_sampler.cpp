@@ -66,8 +66,8 @@ std::vector<Window> WindowSampler::sample(int64_t step, int64_t batch) const {
   // Drawn after the frames, and only when enabled, so the windows themselves do not depend on it.
   if (options_.history_stretch_max() > 1.0) {
     const at::Tensor u = at::rand({batch}, gen, at::kDouble);
-    for (int64_t b = 0; b < batch; ++b)
-      out[b].history_stretch = 1.0 + (options_.history_stretch_max() - 1.0) * u[b].item<double>();
+    const auto ua = u.accessor<double, 1>();
+    for (int64_t b = 0; b < batch; ++b) out[b].history_stretch = 1.0 + (options_.history_stretch_max() - 1.0) * ua[b];
   }
   return out;
 }

@@ -6,6 +6,7 @@
 #include <torch/torch.h>
 
 #include "memoryvam/core/error.h"
+#include "memoryvam/data/hdf5_dataset.h"
 #include "memoryvam/sim/task.h"
 
 namespace mvam::eval {
@@ -89,6 +90,17 @@ std::vector<EpisodeResult> replay_gate(policy::Policy& policy, const std::vector
     const auto qa = q.accessor<float, 1>();
     for (int64_t b = 0; b < n; ++b)
       if (s < out[b].steps) out[b].gate_trace.push_back(qa[b]);
+  }
+  return out;
+}
+
+std::vector<EpisodeResult> replay_gate(policy::Policy& policy, const std::vector<std::string>& dataset_files,
+                                       int64_t repeat) {
+  if (dataset_files.empty()) throw Error("replay_gate: no dataset files given");
+  std::vector<EpisodeResult> out;
+  for (const auto& path : dataset_files) {
+    auto eps = replay_gate(policy, data::read_dataset(path), repeat);
+    out.insert(out.end(), eps.begin(), eps.end());
   }
   return out;
 }

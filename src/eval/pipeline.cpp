@@ -211,29 +211,35 @@ constexpr int64_t kGateReplaySlowdown = 2;
 void replay_setting_gate(const std::string& out, const std::vector<std::string>& heldout, const std::string& b,
                          const std::string& v) {
   policy::Policy pol = policy::Policy::load(*train::latest_checkpoint(stage2_dir(out, b, v)));
+  std::vector<EpisodeResult> as_recorded;
   for (int64_t k : {int64_t{1}, kGateReplaySlowdown}) {
-    std::vector<EpisodeResult> all;
-    for (const auto& path : heldout) {
-      const auto demos = data::read_dataset(path);
-      auto eps = replay_gate(pol, demos, k);
-      for (size_t i = 0; i < eps.size(); ++i) {
-        eps[i].variant = v;
-        eps[i].backbone = b;
-        const auto steps = demo_subgoal_steps(demos[i]);
-        if (k != 1 || v != "full" || demos[i].task.find("x3") == std::string::npos || steps.size() < 3 ||
-            fs::exists(out + "/report/tables/11_critical_frames_" + b + ".json"))
-          continue;
-        std::vector<std::string> labels;
-        for (size_t j = 0; j < steps.size(); ++j) labels.push_back(fmt::format("subgoal {}/{}", j + 1, steps.size()));
-        Table t = critical_frame_table(demo_frame_embeddings(pol, demos[i]), eps[i].gate_trace, steps, labels);
-        t.title = fmt::format("Decision-critical frames of a held-out {} demonstration (seed {}, {} full): frame "
-                              "similarity vs the gate's q",
-                              demos[i].task, demos[i].seed, b);
-        write_table(t, out + "/report/tables", "11_critical_frames_" + b);
-      }
-      all.insert(all.end(), eps.begin(), eps.end());
+    auto eps = replay_gate(pol, heldout, k);
+    for (auto& e : eps) {
+      e.variant = v;
+      e.backbone = b;
     }
-    write_episodes_json(gate_replay_path(out, b, v, k), all);
+    write_episodes_json(gate_replay_path(out, b, v, k), eps);
+    if (k == 1) as_recorded = std::move(eps);
+  }
+  if (v != "full") return;
+  // The first ×3 demonstration that counted all three placements; its q from the replay above (file order).
+  size_t offset = 0;
+  for (const auto& path : heldout) {
+    const auto demos = data::read_dataset(path);
+    for (size_t i = 0; i < demos.size(); ++i) {
+      const auto steps = demo_subgoal_steps(demos[i]);
+      if (demos[i].task.find("x3") == std::string::npos || steps.size() < 3) continue;
+      std::vector<std::string> labels;
+      for (size_t j = 0; j < steps.size(); ++j) labels.push_back(fmt::format("subgoal {}/{}", j + 1, steps.size()));
+      Table t = critical_frame_table(demo_frame_embeddings(pol, demos[i]), as_recorded.at(offset + i).gate_trace,
+                                     steps, labels);
+      t.title = fmt::format("Decision-critical frames of a held-out {} demonstration (seed {}, {} full): frame "
+                            "similarity vs the gate's q",
+                            demos[i].task, demos[i].seed, b);
+      write_table(t, out + "/report/tables", "11_critical_frames_" + b);
+      return;
+    }
+    offset += demos.size();
   }
 }
 

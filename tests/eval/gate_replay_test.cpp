@@ -106,7 +106,7 @@ TEST(GateReplay, RejectsPoliciesWithoutAGateAndBadArguments) {
   auto none = tiny_policy("none", 0.0, 2);
   EXPECT_THROW(replay_gate(none, {make_demo(4, 2, 1)}, 1), Error);
   auto full = tiny_policy("full", 0.0, 2);
-  EXPECT_THROW(replay_gate(full, {}, 1), Error);
+  EXPECT_THROW(replay_gate(full, std::vector<data::Episode>{}, 1), Error);
   EXPECT_THROW(replay_gate(full, {make_demo(4, 2, 1)}, 0), Error);
 }
 

@@ -4,7 +4,6 @@
 
 #include "commands.h"
 #include "memoryvam/core/atomic_file.h"
-#include "memoryvam/data/hdf5_dataset.h"
 #include "memoryvam/eval/completion_timing.h"
 #include "memoryvam/eval/gate_replay.h"
 #include "memoryvam/eval/table.h"
@@ -34,14 +33,8 @@ void add_eval_gate_command(CLI::App& app) {
     policy::Policy pol = policy::Policy::load(a->checkpoint);
     const auto files = train::expand_dataset_paths(a->data);
     std::vector<std::pair<std::string, std::vector<eval::EpisodeResult>>> rows;
-    for (int64_t k : a->slowdowns) {
-      std::vector<eval::EpisodeResult> all;
-      for (const auto& f : files) {
-        auto eps = eval::replay_gate(pol, data::read_dataset(f), k);
-        all.insert(all.end(), eps.begin(), eps.end());
-      }
-      rows.emplace_back(k == 1 ? "as recorded" : fmt::format("{}x slower", k), std::move(all));
-    }
+    for (int64_t k : a->slowdowns)
+      rows.emplace_back(k == 1 ? "as recorded" : fmt::format("{}x slower", k), eval::replay_gate(pol, files, k));
     // Nothing is written until every replay has run.
     core::make_dirs(a->out);
     for (size_t i = 0; i < rows.size(); ++i)

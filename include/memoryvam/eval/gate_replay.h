@@ -13,6 +13,7 @@
 // q is read as the runtime reads it: the full policy runs every policy.replan_every steps and q holds in between,
 // while every frame is appended to the memory.
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "memoryvam/data/episode.h"
@@ -34,6 +35,9 @@ at::Tensor demo_frame_embeddings(policy::Policy& policy, const data::Episode& de
 /// (or -1), steps repeat·T, subgoals from the recorded progress, end reason env_done. Throws mvam::Error when the
 /// policy has no memory (no Cue Gate), repeat < 1, or demos is empty.
 std::vector<EpisodeResult> replay_gate(policy::Policy& policy, const std::vector<data::Episode>& demos,
+                                       int64_t repeat = 1);
+/// The same over dataset files, one lockstep batch per file, results in file order (throws on an empty list).
+std::vector<EpisodeResult> replay_gate(policy::Policy& policy, const std::vector<std::string>& dataset_files,
                                        int64_t repeat = 1);
 
 }  // namespace mvam::eval
