@@ -96,6 +96,19 @@ HistoryBatch add_embedding_noise(const HistoryBatch& batch, double sigma, c10::o
   return out;
 }
 
+HistoryBatch add_embedding_noise(const HistoryBatch& batch, const at::Tensor& sigma,
+                                 c10::optional<at::Generator> generator) {
+  const int64_t D = batch.embeddings.size(-1);
+  check_shape(sigma, {D}, "add_embedding_noise sigma");
+  if (!(sigma >= 0).all().item<bool>()) throw Error("add_embedding_noise: every sigma must be >= 0");
+  HistoryBatch out = batch;
+  const at::Tensor noise = at::randn(batch.embeddings.sizes(), generator, batch.embeddings.options());
+  // Only real frames get noise; padding stays exactly zero.
+  const at::Tensor m = batch.mask.view({batch.mask.size(0), batch.mask.size(1), 1, 1}).to(noise.dtype());
+  out.embeddings = batch.embeddings + noise * sigma.to(noise.options()) * m;
+  return out;
+}
+
 HistoryBatch training_history(const std::vector<at::Tensor>& histories, const HistoryOptions& options, bool training,
                               c10::optional<at::Generator> generator) {
   options.validate();

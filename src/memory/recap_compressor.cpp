@@ -66,6 +66,10 @@ void RecapCompressorImpl::reset() {
   token_pe = register_parameter("token_pe", torch::randn({options.tokens_per_frame(), d}) * 0.02);
   if (options.temporal_pe() == "learned")
     temporal_pe = register_parameter("temporal_pe", torch::randn({options.t_hist(), d}) * 0.02);
+  if (options.standardize_input()) {
+    input_mean = register_buffer("input_mean", torch::zeros({options.d_clip()}));
+    input_std = register_buffer("input_std", torch::ones({options.d_clip()}));
+  }
   layers = register_module("layers", torch::nn::ModuleList());
   for (int64_t l = 0; l < options.num_layers(); ++l) layers->push_back(PerceiverBlock(options));
   norm = register_module("norm", torch::nn::LayerNorm(torch::nn::LayerNormOptions({d})));
@@ -81,12 +85,37 @@ at::Tensor RecapCompressorImpl::temporal_encoding(const at::Tensor& frame_index)
   return temporal_pe.index_select(0, frame_index.to(torch::kLong));
 }
 
+at::Tensor RecapCompressorImpl::standardize(const at::Tensor& embeddings) const {
+  if (!options.standardize_input()) return embeddings;
+  if (embeddings.dim() < 1 || embeddings.size(-1) != options.d_clip())
+    throw Error("recap history embeddings: shape " + c10::str(embeddings.sizes()) + ", expected [..., " +
+                std::to_string(options.d_clip()) + "] (history.d_clip)");
+  return (embeddings - input_mean) / input_std;
+}
+
+void RecapCompressorImpl::set_input_stats(const at::Tensor& mean, const at::Tensor& std) {
+  if (!options.standardize_input())
+    throw Error("recap: set_input_stats needs recap.standardize_input = true");
+  check_shape(mean, {options.d_clip()}, "recap input mean");
+  check_shape(std, {options.d_clip()}, "recap input std");
+  if (!torch::isfinite(mean).all().item<bool>() || !(std > 0).logical_and(torch::isfinite(std)).all().item<bool>())
+    throw Error("recap: input statistics must be finite with std > 0 (are the history embeddings finite?)");
+  torch::NoGradGuard no_grad;
+  input_mean.copy_(mean);
+  input_std.copy_(std);
+}
+
+HistoryBatch RecapCompressorImpl::add_noise(const HistoryBatch& history, double sigma) const {
+  if (!options.standardize_input()) return add_embedding_noise(history, sigma);
+  return add_embedding_noise(history, input_std * sigma);
+}
+
 at::Tensor RecapCompressorImpl::embed_media(const at::Tensor& embeddings, const at::Tensor& frame_index) {
   const int64_t B = embeddings.size(0), T = embeddings.size(1), P = options.tokens_per_frame(), d = options.dim();
   check_shape(embeddings, {B, T, P, options.d_clip()}, "recap history embeddings");
   check_shape(frame_index, {B, T}, "recap history frame_index");
-  // Project, then add the temporal (per frame) and visual-token (per token slot) encodings.
-  at::Tensor h = input_proj(embeddings);
+  // Standardise, project, then add the temporal (per frame) and visual-token (per token slot) encodings.
+  at::Tensor h = input_proj(standardize(embeddings));
   h = h + temporal_encoding(frame_index.reshape({-1})).to(h.dtype()).view({B, T, 1, d});
   h = h + token_pe.view({1, 1, P, d});
   return h.reshape({B, T * P, d});

@@ -86,7 +86,7 @@ Stage1Loss stage1_loss(Stage1ModelImpl& model, const WindowBatch& batch, const b
   const memory::MemoryConfig& mc = model.memory_config;
   // Memory: G from the noised history (σ_clip), fed to Pathway 1 when the variant has it.
   if (mc.enabled()) {
-    G = model.recap(memory::add_embedding_noise(batch.history, options.sigma_clip));
+    G = model.recap(model.recap->add_noise(batch.history, options.sigma_clip));
     if (mc.in_backbone()) {
       cond.memory = G.tokens;
       cond.memory_mask = G.mask;
@@ -98,8 +98,9 @@ Stage1Loss stage1_loss(Stage1ModelImpl& model, const WindowBatch& batch, const b
   out.video_mse = vl.mse.detach();
   out.loss = vl.loss;
   if (!mc.enabled()) return out;
-  // L_recon: G must explain each step's change x_j - x_{j-1} of the (clean) history.
-  memory::ReconTargets rt = memory::recon_targets(batch.history.embeddings, batch.history.mask);
+  // L_recon: G must explain each step's change x_j - x_{j-1} of the (clean) history, in the units the recap reads.
+  const at::Tensor x = model.recap->standardize(batch.history.embeddings);
+  memory::ReconTargets rt = memory::recon_targets(x, batch.history.mask);
   out.recon = memory::recon_loss(model.recon(G.tokens, rt.x_prev, G.mask), rt.delta, rt.mask);
   // L_eos: the Cue Gate on pooled features of one fixed-noise forward (detached by the gate) plus G and ℓ.
   at::Tensor pooled;
@@ -260,6 +261,8 @@ Stage1Result run_stage1(const core::Config& cfg_in, const TrainingData& data, co
     spdlog::info("stage1: warm start from {}: {} tensors loaded, {} new (memory) tensors initialised",
                  result.memoryless_checkpoint, ws.loaded.size(), ws.initialised.size());
   }
+  // The recap's input statistics come from this data (a resumed run reloads the same ones from its checkpoint).
+  set_recap_input_stats(*m2->recap, data);
   Stage1Task task(m2, data, opts, core::derive_seed(seed, "stage1/memory"));
   result.memory = run_training(task, phase_options(opts, dir2, opts.max_steps, minutes_left(), "stage1 memory"), cfg);
   if (budget.count_flops) result.memory_flops = task.count_step_flops(0);

@@ -1,5 +1,6 @@
 #include "memoryvam/train/stage2.h"
 
+#include <algorithm>
 #include <filesystem>
 #include <unordered_set>
 
@@ -139,7 +140,7 @@ StepOutput Stage2Task::compute_loss(int64_t step) {
   policy::PolicyBatch pb;
   pb.context = b.context;
   pb.text = text_.index_select(b.instruction_ids);
-  pb.memory = m.has_memory() ? m.compress(memory::add_embedding_noise(b.history, options_.sigma_clip))
+  pb.memory = m.has_memory() ? m.compress(m.recap->add_noise(b.history, options_.sigma_clip))
                              : m.no_memory(options_.batch_size);
   // Normalised proprio and actions with the statistics stored in the model.
   if (m.proprio_dim() > 0) pb.proprio = (b.proprio - m.normalizer->proprio_mean) / m.normalizer->proprio_std;
@@ -184,26 +185,37 @@ std::string resolve_stage1_checkpoint(const std::string& path, const core::Confi
 namespace {
 
 // The variant's PolicyModel, warm-started from Stage 1 (its autoencoder gives the latents).
-policy::PolicyModel stage2_model(const core::Config& cfg, const std::string& stage1_checkpoint, uint64_t seed) {
+struct Stage2Start {
+  policy::PolicyModel model;
+  /// The checkpoint brought no recap input statistics (a memoryless Stage 1): train_stage2 sets them from data.
+  bool fresh_input_stats = false;
+};
+
+Stage2Start stage2_model(const core::Config& cfg, const std::string& stage1_checkpoint, uint64_t seed) {
   core::seed_everything(seed);
   policy::PolicyModel model(cfg);
   WarmStartReport ws = warm_start(*model, stage1_checkpoint);
+  auto initialised = [&](const std::string& name) {
+    return std::find(ws.initialised.begin(), ws.initialised.end(), name) != ws.initialised.end();
+  };
   bool fresh_memory_kv = false;
   for (const auto& n : model->backbone->memory_parameter_names())
-    for (const auto& i : ws.initialised) fresh_memory_kv = fresh_memory_kv || i == "backbone." + n;
+    fresh_memory_kv = fresh_memory_kv || initialised("backbone." + n);
   if (fresh_memory_kv) model->backbone->init_memory_from_text();
   spdlog::info("stage2: warm start from {}: {} tensors loaded, {} initialised, {} ignored", stage1_checkpoint,
                ws.loaded.size(), ws.initialised.size(), ws.ignored.size());
-  return model;
+  return {model, initialised("recap.input_mean")};
 }
 
-TrainSummary train_stage2(core::Config cfg, policy::PolicyModel model, const TrainingData& data,
+TrainSummary train_stage2(core::Config cfg, const Stage2Start& start, const TrainingData& data,
                           const std::string& out_dir, const RunBudget& budget, uint64_t seed) {
+  policy::PolicyModel model = start.model;
   Stage2Options opts = Stage2Options::from(cfg);
   if (budget.max_steps > 0) opts.max_steps = budget.max_steps;
   require_training_data(data, model->has_memory(), "stage2");
   // Statistics and vocabulary; the vocabulary goes into the config every checkpoint carries.
   set_normalizer(*model, data);
+  if (start.fresh_input_stats) set_recap_input_stats(*model->recap, data);
   policy::set_instructions(cfg, data.instructions());
 
   Stage2Task task(model, data, opts, seed);
@@ -227,12 +239,12 @@ uint64_t stage2_seed(const core::Config& cfg) {
 TrainSummary run_stage2(const core::Config& cfg, const std::vector<std::string>& files,
                         const std::string& stage1_checkpoint, const std::string& out_dir, const RunBudget& budget) {
   const uint64_t seed = stage2_seed(cfg);
-  policy::PolicyModel model = stage2_model(cfg, stage1_checkpoint, seed);
+  Stage2Start start = stage2_model(cfg, stage1_checkpoint, seed);
   TrainingDataOptions dopt;
-  dopt.embeddings = model->has_memory();
-  dopt.encoder_name = model->frame_encoder->name();
-  const TrainingData data = TrainingData::load(files, dopt, &model->autoencoder);
-  return train_stage2(cfg, model, data, out_dir, budget, seed);
+  dopt.embeddings = start.model->has_memory();
+  dopt.encoder_name = start.model->frame_encoder->name();
+  const TrainingData data = TrainingData::load(files, dopt, &start.model->autoencoder);
+  return train_stage2(cfg, start, data, out_dir, budget, seed);
 }
 
 TrainSummary run_stage2(const core::Config& cfg, const TrainingData& data, const std::string& stage1_checkpoint,

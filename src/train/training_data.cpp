@@ -13,6 +13,7 @@
 #include "memoryvam/data/hdf5_dataset.h"
 #include "memoryvam/memory/cue_gate.h"
 #include "memoryvam/memory/history_cache.h"
+#include "memoryvam/memory/recap_compressor.h"
 
 namespace mvam::train {
 
@@ -168,6 +169,21 @@ at::Tensor TrainingData::all_proprio() const {
   std::vector<at::Tensor> parts;
   for (const auto& e : episodes_) parts.push_back(e.proprio);
   return at::cat(parts, 0);
+}
+
+at::Tensor TrainingData::all_embeddings() const {
+  std::vector<at::Tensor> parts;
+  for (const auto& e : episodes_) {
+    if (!e.embeddings.defined()) throw Error("training data: " + e.source + " was loaded without history embeddings");
+    parts.push_back(e.embeddings.reshape({-1, e.embeddings.size(-1)}));
+  }
+  return at::cat(parts, 0);
+}
+
+void set_recap_input_stats(memory::RecapCompressorImpl& recap, const TrainingData& data) {
+  if (!recap.options.standardize_input()) return;
+  const at::Tensor x = data.all_embeddings().to(torch::kFloat);
+  recap.set_input_stats(x.mean(0), x.std(0, /*unbiased=*/false).clamp_min(1e-6));
 }
 
 WindowBatch TrainingData::batch(const std::vector<data::Window>& windows, const memory::HistoryOptions& history,

@@ -100,6 +100,20 @@ TEST(HistoryCache, NoiseOnlyOnValidEntries) {
   EXPECT_TRUE(torch::equal(add_embedding_noise(batch, 0.0).embeddings, batch.embeddings));
 }
 
+TEST(HistoryCache, PerDimensionNoiseHasEachDimensionsStd) {
+  const auto batch = pad_histories({torch::zeros({2000, 3}), torch::zeros({10, 3})}, 2000,
+                                   OverflowPolicy::kKeepFirstRecent);
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(8);
+  const auto noisy = add_embedding_noise(batch, torch::tensor({0.0f, 0.01f, 2.0f}), gen);
+  const at::Tensor sd = noisy.embeddings[0].reshape({-1, 3}).std(0);
+  EXPECT_EQ(sd[0].item<double>(), 0.0);
+  EXPECT_NEAR(sd[1].item<double>(), 0.01, 0.0005);
+  EXPECT_NEAR(sd[2].item<double>(), 2.0, 0.1);
+  EXPECT_EQ(noisy.embeddings[1].narrow(0, 10, 1990).abs().sum().item<float>(), 0.0f);
+  EXPECT_THROW(add_embedding_noise(batch, torch::tensor({0.1f, -0.1f, 0.1f})), Error);
+  EXPECT_THROW(add_embedding_noise(batch, torch::tensor({0.1f, 0.1f})), Error);
+}
+
 TEST(HistoryCache, TrainingHistoryPadsAndNoisesOnlyInTraining) {
   const auto o = HistoryOptions().d_clip(4).t_max(5).sigma_clip(0.5);
   const std::vector<at::Tensor> h{torch::ones({8, 4}), torch::ones({2, 4})};

@@ -1,4 +1,6 @@
 // RecapCompressor and StreamingRecap: shapes, mask semantics, order sensitivity, gradients, streaming = batch.
+#include <cmath>
+
 #include <gtest/gtest.h>
 
 #include <torch/torch.h>
@@ -130,6 +132,68 @@ TEST(RecapCompressor, GradientReachesEveryParameter) {
     }
   // The gate's visual input is detached: no gradient flows back to the backbone features.
   EXPECT_FALSE(vis.grad().defined());
+}
+
+// standardize_input: the compressor with statistics (μ, σ) on x is the plain compressor on (x − μ) / σ, in the
+// batch and the streaming path; the statistics are buffers, so they travel in checkpoints.
+TEST(RecapCompressor, StandardizedInputIsThePlainCompressorOnStandardizedEmbeddings) {
+  torch::manual_seed(3);
+  RecapCompressor plain(small_recap());
+  RecapCompressor standard(small_recap().standardize_input(true));
+  {
+    torch::NoGradGuard ng;
+    auto src = plain->named_parameters();
+    for (auto& p : standard->named_parameters()) p.value().copy_(src[p.key()]);
+  }
+  // Identity until statistics are set.
+  auto batch = random_batch(2, 6, 1, 16, {6, 4});
+  EXPECT_LT(max_diff(standard(batch).tokens, plain(batch).tokens), 1e-6);
+  const at::Tensor mean = torch::randn({16}) * 5, std = torch::rand({16}) * 0.1 + 0.01;
+  standard->set_input_stats(mean, std);
+  HistoryBatch raw = batch;
+  raw.embeddings = batch.embeddings * std + mean;
+  EXPECT_LT(max_diff(standard(raw).tokens, plain(batch).tokens), 1e-4);
+  EXPECT_LT(max_diff(standard->standardize(raw.embeddings.select(1, 0)), batch.embeddings.select(1, 0)), 1e-4);
+  // Streaming reads raw frames too.
+  standard->eval();
+  StreamingRecap stream(standard, 64);
+  for (int64_t t = 0; t < 4; ++t) stream.append(raw.embeddings.select(1, t).squeeze(1));
+  HistoryBatch first4 = raw;
+  first4.embeddings = raw.embeddings.narrow(1, 0, 4);
+  first4.mask = raw.mask.narrow(1, 0, 4);
+  first4.frame_index = raw.frame_index.narrow(1, 0, 4);
+  torch::NoGradGuard ng;
+  EXPECT_LT(max_diff(stream.memory().tokens, standard(first4).tokens), 1e-5);
+  // Buffers, not parameters: nothing for an optimizer, but saved with the weights.
+  EXPECT_EQ(standard->named_parameters().size(), plain->named_parameters().size());
+  EXPECT_TRUE(torch::equal(standard->named_buffers()["input_std"], std));
+  EXPECT_EQ(plain->named_buffers().size(), 0u);
+}
+
+TEST(RecapCompressor, InputStatisticsAreValidated) {
+  RecapCompressor plain(small_recap());
+  EXPECT_THROW(plain->set_input_stats(torch::zeros({16}), torch::ones({16})), Error);
+  EXPECT_TRUE(torch::equal(plain->standardize(torch::ones({2, 16})), torch::ones({2, 16})));
+  RecapCompressor standard(small_recap().standardize_input(true));
+  EXPECT_THROW(standard->set_input_stats(torch::zeros({15}), torch::ones({15})), Error);
+  EXPECT_THROW(standard->set_input_stats(torch::zeros({16}), torch::zeros({16})), Error);
+  auto nan_mean = torch::zeros({16});
+  nan_mean[3] = NAN;
+  EXPECT_THROW(standard->set_input_stats(nan_mean, torch::ones({16})), Error);
+  EXPECT_THROW(standard->standardize(torch::ones({2, 15})), Error);
+}
+
+TEST(RecapCompressor, TrainingNoiseCountsInStandardizedUnits) {
+  RecapCompressor standard(small_recap().standardize_input(true));
+  const at::Tensor std = torch::full({16}, 0.02);
+  standard->set_input_stats(torch::zeros({16}), std);
+  const auto batch = random_batch(1, 500, 1, 16, {500});
+  // σ_clip = 0.1 on values whose spread is 0.02: raw noise 0.002 per dimension, 0.1 after standardising.
+  const at::Tensor noise = standard->add_noise(batch, 0.1).embeddings - batch.embeddings;
+  EXPECT_NEAR(noise.std().item<double>(), 0.002, 2e-4);
+  EXPECT_NEAR(standard->standardize(noise).std().item<double>(), 0.1, 0.01);
+  RecapCompressor plain(small_recap());
+  EXPECT_NEAR((plain->add_noise(batch, 0.1).embeddings - batch.embeddings).std().item<double>(), 0.1, 0.01);
 }
 
 // Streaming appends, compared with the batch computation on the same kept frames.

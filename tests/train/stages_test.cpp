@@ -205,6 +205,10 @@ TEST_F(TrainStages, Stage1WarmStartsTheMemoryModelFromTheMemorylessRun) {
   auto b = core::read_safetensors(r.final_checkpoint).tensors;
   EXPECT_EQ(a.count("model/recap.latents"), 0u);
   EXPECT_EQ(b.count("model/recap.latents"), 1u);
+  // The recap standardises its input (tiny preset) with the training set's per-dimension statistics.
+  const at::Tensor x = TrainingData::load(files_, {}, nullptr).all_embeddings();
+  EXPECT_TRUE(mvam::test::all_close(b.at("model/recap.input_mean"), x.mean(0), 1e-5));
+  EXPECT_TRUE(mvam::test::all_close(b.at("model/recap.input_std"), x.std(0, /*unbiased=*/false), 1e-5));
   // Re-running is a no-op resume of the finished phases.
   Stage1Result again = run_stage1(cfg(), files_, ae_, out, {});
   EXPECT_EQ(again.memory.start_step, 4);
@@ -256,8 +260,9 @@ TEST_F(TrainStages, Stage2FreezesTheBackboneAndServesAPolicy) {
   }
   EXPECT_GT(frozen, 10);
   EXPECT_GT(moved_mem, 0);
-  // The recap kept training.
+  // The recap kept training, on Stage 1's input statistics.
   EXPECT_FALSE(torch::equal(before.at("model/recap.latents"), after.at("model/recap.latents")));
+  EXPECT_TRUE(torch::equal(before.at("model/recap.input_std"), after.at("model/recap.input_std")));
   // Normalisation statistics of the dataset are in the checkpoint.
   TrainingData data = TrainingData::load(files_, {}, nullptr);
   auto stats = policy::NormStats::from_data(data.all_actions());
@@ -284,6 +289,17 @@ TEST_F(TrainStages, Stage2NoneVariantTrainsWithoutMemory) {
   TrainSummary s = run_stage2(c, files_, ckpt, dir_->file("s2_none"), {});
   EXPECT_EQ(s.end_step, 4);
   EXPECT_EQ(core::read_safetensors(s.last_checkpoint).tensors.count("model/recap.latents"), 0u);
+}
+
+TEST_F(TrainStages, Stage2FromAMemorylessStage1TakesTheInputStatisticsFromItsData) {
+  core::Config none = cfg();
+  none.set("run.variant=\"none\"");
+  const std::string s1 = dir_->file("s1_none_for_full");
+  run_stage1(none, files_, ae_, s1, {});
+  TrainSummary s = run_stage2(cfg(), files_, resolve_stage1_checkpoint(s1, none), dir_->file("s2_full_from_none"), {});
+  const auto after = core::read_safetensors(s.last_checkpoint).tensors;
+  const at::Tensor x = TrainingData::load(files_, {}, nullptr).all_embeddings();
+  EXPECT_TRUE(mvam::test::all_close(after.at("model/recap.input_mean"), x.mean(0), 1e-5));
 }
 
 // The pipeline loads its data once: Stage 1 and Stage 2 on preloaded data train exactly as from the files, and

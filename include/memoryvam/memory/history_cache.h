@@ -55,6 +55,9 @@ HistoryBatch pad_histories(const std::vector<at::Tensor>& histories, int64_t len
 /// (padded entries stay zero). sigma = 0 returns the batch unchanged.
 HistoryBatch add_embedding_noise(const HistoryBatch& batch, double sigma,
                                  c10::optional<at::Generator> generator = c10::nullopt);
+/// The same with a per-dimension std: sigma [D_clip], every entry ≥ 0.
+HistoryBatch add_embedding_noise(const HistoryBatch& batch, const at::Tensor& sigma,
+                                 c10::optional<at::Generator> generator = c10::nullopt);
 
 /// The training path in one call: pad_histories(histories, options.t_max(), options.overflow()), then, only when
 /// `training` is true, add_embedding_noise(..., options.sigma_clip()).

@@ -86,6 +86,10 @@ struct RecapOptions {
   /// Shuffled-memory control: permute the valid history (embeddings move, slots keep their frame index)
   /// before compression.
   TORCH_ARG(bool, shuffle_history) = false;
+  /// Standardise each input dimension with the training set's statistics, (x − mean) / std, before the input
+  /// projection; σ_clip then counts in those units. Not in the paper: the built-in frame encoder's embeddings are
+  /// one common vector plus differences far smaller than σ_clip (docs/results.md), which standardising undoes.
+  TORCH_ARG(bool, standardize_input) = false;
 
  public:
   void validate() const;

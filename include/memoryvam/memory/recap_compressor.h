@@ -2,7 +2,8 @@
 // Recap Compressor (paper Sec. 3.1): a Flamingo-style Perceiver resampler that turns the episodic history into
 // K memory tokens G ∈ R^{K×d}.
 //
-//   media  = Linear(D_clip → d)(x) + temporal_pe(frame_index) + token_pe(p)          [B, T·P, d]
+//   x̃      = (x − input_mean) / input_std   (only with recap.standardize_input)      [B, T, P, D_clip]
+//   media  = Linear(D_clip → d)(x̃) + temporal_pe(frame_index) + token_pe(p)          [B, T·P, d]
 //   G_0    = latents (K learned queries)                                              [B, K, d]
 //   for each of L blocks:
 //     kv   = concat(norm_media(media), norm_latents(G))                               [B, T·P + K, d]
@@ -18,7 +19,9 @@
 //   layers.{l}.attn.to_q.weight [H·dh, d], layers.{l}.attn.to_k.weight [H·dh, d],
 //   layers.{l}.attn.to_v.weight [H·dh, d], layers.{l}.attn.to_out.weight [d, H·dh],
 //   layers.{l}.ff.norm.{weight,bias} [d], layers.{l}.ff.fc1.{weight [m·d, d], bias [m·d]},
-//   layers.{l}.ff.fc2.{weight [d, m·d], bias [d]}, norm.{weight,bias} [d].
+//   layers.{l}.ff.fc2.{weight [d, m·d], bias [d]}, norm.{weight,bias} [d];
+//   buffers input_mean [D_clip], input_std [D_clip] only with standardize_input (set_input_stats; identity until
+//   then), so the statistics travel in every checkpoint with the weights.
 // (Flamingo's fused to_kv [2·H·dh, d] is to_k stacked on top of to_v.)
 //
 // Streaming (StreamingRecap): the media keys/values of a history frame depend only on that frame, so they are
@@ -79,8 +82,17 @@ class RecapCompressorImpl : public torch::nn::Cloneable<RecapCompressorImpl> {
   /// Returns tokens [B, K, d] and mask [B, K]. With options.shuffle_history the valid entries are permuted first.
   RecapOutput forward(const HistoryBatch& history);
 
-  /// Media tokens: embeddings [B, T, P, D_clip], frame_index [B, T] → [B, T·P, d] (projection + both encodings).
+  /// Media tokens: embeddings [B, T, P, D_clip], frame_index [B, T] → [B, T·P, d] (standardisation, projection and
+  /// both encodings).
   at::Tensor embed_media(const at::Tensor& embeddings, const at::Tensor& frame_index);
+  /// embeddings [..., D_clip] → (x − input_mean) / input_std with standardize_input, else x unchanged.
+  at::Tensor standardize(const at::Tensor& embeddings) const;
+  /// Sets the standardisation statistics mean, std [D_clip] (std > 0). Throws mvam::Error without
+  /// standardize_input, for a wrong width, or for a non-finite or non-positive std.
+  void set_input_stats(const at::Tensor& mean, const at::Tensor& std);
+  /// Training augmentation in the units the compressor reads: add_embedding_noise with σ·input_std per dimension
+  /// under standardize_input (σ on the standardised values), plain σ otherwise.
+  HistoryBatch add_noise(const HistoryBatch& history, double sigma) const;
   /// Temporal encoding of frame indices [N] int64 → [N, d].
   at::Tensor temporal_encoding(const at::Tensor& frame_index);
   /// Runs the L blocks on precomputed per-layer media keys/values; media_mask [B, N] bool. Returns G [B, K, d]
@@ -90,6 +102,7 @@ class RecapCompressorImpl : public torch::nn::Cloneable<RecapCompressorImpl> {
   RecapOptions options;
   torch::nn::Linear input_proj{nullptr};
   at::Tensor latents, token_pe, temporal_pe;
+  at::Tensor input_mean, input_std;  ///< [D_clip] buffers (undefined without standardize_input)
   torch::nn::ModuleList layers{nullptr};
   torch::nn::LayerNorm norm{nullptr};
 };

@@ -21,6 +21,10 @@
 #include "memoryvam/memory/history_cache.h"
 #include "memoryvam/memory/memory_config.h"
 
+namespace mvam::memory {
+class RecapCompressorImpl;
+}
+
 namespace mvam::train {
 
 /// One demo as the trainers see it (T = its length).
@@ -81,6 +85,9 @@ class TrainingData {
   /// Every action [N, 7] and proprio [N, 8] row (normalisation statistics).
   at::Tensor all_actions() const;
   at::Tensor all_proprio() const;
+  /// Every history embedding [N, D_clip] (each of the P tokens of a frame is a row). Throws mvam::Error when the
+  /// data was loaded without embeddings.
+  at::Tensor all_embeddings() const;
   const std::vector<TrainingEpisode>& episodes() const { return episodes_; }
   /// Distinct instructions, sorted; TrainingEpisode::instruction_id indexes this list.
   const std::vector<std::string>& instructions() const { return instructions_; }
@@ -96,6 +103,11 @@ class TrainingData {
 /// name checked against the embedding caches (read only when `embeddings`).
 TrainingData load_training_data(const core::Config& cfg, const std::vector<std::string>& files,
                                 const std::string& autoencoder_path, bool embeddings);
+
+/// Sets the Recap Compressor's input standardisation to the per-dimension mean and std of every history embedding
+/// in `data` (std clamped below at 1e-6, so a constant dimension stays finite); nothing without
+/// recap.standardize_input. Stage 1 calls it before training, Stage 2 when its checkpoint brought no statistics.
+void set_recap_input_stats(memory::RecapCompressorImpl& recap, const TrainingData& data);
 
 /// Throws mvam::Error naming `who` when `data` is empty, lacks latents, or lacks embeddings although
 /// `need_embeddings` (a memory variant reads the history).
