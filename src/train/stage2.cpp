@@ -204,6 +204,12 @@ Stage2Start stage2_model(const core::Config& cfg, const std::string& stage1_chec
   if (fresh_memory_kv) model->backbone->init_memory_from_text();
   spdlog::info("stage2: warm start from {}: {} tensors loaded, {} initialised, {} ignored", stage1_checkpoint,
                ws.loaded.size(), ws.initialised.size(), ws.ignored.size());
+  // A trained recap must keep the input scaling it was trained on.
+  const bool trained_recap = std::find(ws.loaded.begin(), ws.loaded.end(), "recap.latents") != ws.loaded.end();
+  const bool saved_stats = std::find(ws.ignored.begin(), ws.ignored.end(), "recap.input_mean") != ws.ignored.end();
+  if (saved_stats || (trained_recap && initialised("recap.input_mean")))
+    throw Error(stage1_checkpoint + ": its Recap Compressor was trained with recap.standardize_input = " +
+                (saved_stats ? "true" : "false") + "; set the same value for Stage 2, or retrain Stage 1");
   return {model, initialised("recap.input_mean")};
 }
 

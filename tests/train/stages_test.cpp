@@ -302,6 +302,22 @@ TEST_F(TrainStages, Stage2FromAMemorylessStage1TakesTheInputStatisticsFromItsDat
   EXPECT_TRUE(mvam::test::all_close(after.at("model/recap.input_mean"), x.mean(0), 1e-5));
 }
 
+TEST_F(TrainStages, Stage2RefusesARecapTrainedWithTheOtherInputScaling) {
+  const std::string s1 = dir_->file("s1_standardized");
+  run_stage1(cfg(), files_, ae_, s1, {});
+  core::Config plain = cfg();
+  plain.set("recap.standardize_input=false");
+  try {
+    run_stage2(plain, files_, resolve_stage1_checkpoint(s1, plain), dir_->file("s2_plain"), {});
+    FAIL() << "expected an error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("recap.standardize_input = true"), std::string::npos) << e.what();
+  }
+  const std::string s1_plain = dir_->file("s1_plain");
+  run_stage1(plain, files_, ae_, s1_plain, {});
+  EXPECT_THROW(run_stage2(cfg(), files_, resolve_stage1_checkpoint(s1_plain, cfg()), dir_->file("s2_std"), {}), Error);
+}
+
 // The pipeline loads its data once: Stage 1 and Stage 2 on preloaded data train exactly as from the files, and
 // data without what a variant needs is refused.
 TEST_F(TrainStages, StagesOnPreloadedDataMatchTheFileVersions) {
