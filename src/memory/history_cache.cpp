@@ -88,18 +88,13 @@ HistoryBatch pad_histories(const std::vector<at::Tensor>& histories, int64_t len
 HistoryBatch add_embedding_noise(const HistoryBatch& batch, double sigma, c10::optional<at::Generator> generator) {
   if (sigma < 0) throw Error("add_embedding_noise: sigma must be >= 0");
   if (sigma == 0) return batch;
-  HistoryBatch out = batch;
-  const at::Tensor noise = at::randn(batch.embeddings.sizes(), generator, batch.embeddings.options());
-  // Only real frames get noise; padding stays exactly zero.
-  const at::Tensor m = batch.mask.view({batch.mask.size(0), batch.mask.size(1), 1, 1}).to(noise.dtype());
-  out.embeddings = batch.embeddings + sigma * noise * m;
-  return out;
+  return add_embedding_noise(batch, at::full({batch.embeddings.size(-1)}, sigma, batch.embeddings.options()),
+                             generator);
 }
 
 HistoryBatch add_embedding_noise(const HistoryBatch& batch, const at::Tensor& sigma,
                                  c10::optional<at::Generator> generator) {
-  const int64_t D = batch.embeddings.size(-1);
-  check_shape(sigma, {D}, "add_embedding_noise sigma");
+  check_shape(sigma, {batch.embeddings.size(-1)}, "add_embedding_noise sigma");
   if (!(sigma >= 0).all().item<bool>()) throw Error("add_embedding_noise: every sigma must be >= 0");
   HistoryBatch out = batch;
   const at::Tensor noise = at::randn(batch.embeddings.sizes(), generator, batch.embeddings.options());
