@@ -195,22 +195,22 @@ Stage2Start stage2_model(const core::Config& cfg, const std::string& stage1_chec
   core::seed_everything(seed);
   policy::PolicyModel model(cfg);
   WarmStartReport ws = warm_start(*model, stage1_checkpoint);
-  auto initialised = [&](const std::string& name) {
-    return std::find(ws.initialised.begin(), ws.initialised.end(), name) != ws.initialised.end();
+  auto has = [](const std::vector<std::string>& names, const std::string& name) {
+    return std::find(names.begin(), names.end(), name) != names.end();
   };
   bool fresh_memory_kv = false;
   for (const auto& n : model->backbone->memory_parameter_names())
-    fresh_memory_kv = fresh_memory_kv || initialised("backbone." + n);
+    fresh_memory_kv = fresh_memory_kv || has(ws.initialised, "backbone." + n);
   if (fresh_memory_kv) model->backbone->init_memory_from_text();
   spdlog::info("stage2: warm start from {}: {} tensors loaded, {} initialised, {} ignored", stage1_checkpoint,
                ws.loaded.size(), ws.initialised.size(), ws.ignored.size());
   // A trained recap must keep the input scaling it was trained on.
-  const bool trained_recap = std::find(ws.loaded.begin(), ws.loaded.end(), "recap.latents") != ws.loaded.end();
-  const bool saved_stats = std::find(ws.ignored.begin(), ws.ignored.end(), "recap.input_mean") != ws.ignored.end();
-  if (saved_stats || (trained_recap && initialised("recap.input_mean")))
+  const bool fresh_stats = has(ws.initialised, "recap.input_mean");
+  const bool saved_stats = has(ws.ignored, "recap.input_mean");
+  if (saved_stats || (has(ws.loaded, "recap.latents") && fresh_stats))
     throw Error(stage1_checkpoint + ": its Recap Compressor was trained with recap.standardize_input = " +
                 (saved_stats ? "true" : "false") + "; set the same value for Stage 2, or retrain Stage 1");
-  return {model, initialised("recap.input_mean")};
+  return {model, fresh_stats};
 }
 
 TrainSummary train_stage2(core::Config cfg, const Stage2Start& start, const TrainingData& data,
