@@ -1,5 +1,7 @@
 #include "memoryvam/backbone/video_backbone.h"
 
+#include <ATen/CPUGeneratorImpl.h>
+
 #include <torch/torch.h>
 
 #include "memoryvam/backbone/image_autoencoder.h"
@@ -10,6 +12,17 @@
 #include "memoryvam/core/shape.h"
 
 namespace mvam::backbone {
+
+at::Tensor VideoBackbone::feature_noise(int64_t batch, uint64_t seed) const {
+  const VideoShape s = video_shape();
+  auto gen = at::detail::createCPUGenerator(seed);
+  return torch::randn({batch, s.future_frames, s.channels, s.height, s.width}, gen, torch::kFloat);
+}
+
+BackboneFeatures VideoBackbone::features(const at::Tensor& context, const VideoConditioning& cond,
+                                         std::optional<double> level, uint64_t seed) {
+  return features_from_noise(context, cond, feature_noise(context.size(0), seed).to(context.device()), level);
+}
 
 at::Tensor VideoBackbone::rollout(const at::Tensor& context, const VideoConditioning& cond, int64_t num_chunks,
                                   const SampleOptions& options) {

@@ -214,16 +214,14 @@ at::Tensor VideoDiTImpl::sample(const at::Tensor& context, const VideoConditioni
   return diffusion::sample_flow_euler(v, noise, steps);
 }
 
-BackboneFeatures VideoDiTImpl::features(const at::Tensor& context, const VideoConditioning& cond,
-                                        std::optional<double> t_opt, uint64_t seed) {
+BackboneFeatures VideoDiTImpl::features_from_noise(const at::Tensor& context, const VideoConditioning& cond,
+                                                   const at::Tensor& eps, std::optional<double> t_opt) {
   const auto& s = options.shape;
   check_shape(context, {-1, s.context_frames, s.channels, s.height, s.width}, "context latents");
   const int64_t b = context.size(0), f = s.context_frames + s.future_frames;
+  check_shape(eps, {b, s.future_frames, s.channels, s.height, s.width}, "feature noise [B, H_v, C, h, w]");
   const double t = t_opt.value_or(options.feature_t);
   // The last context frame held still, moved to time t along the flow.
-  auto gen = at::detail::createCPUGenerator(seed);
-  const at::Tensor eps = torch::randn({b, s.future_frames, s.channels, s.height, s.width}, gen, torch::kFloat)
-                             .to(context.device());
   const at::Tensor x = (1.0 - t) * context.narrow(1, s.context_frames - 1, 1).expand_as(eps) + t * eps;
   const DiTPass pass = forward(assemble_inputs(context, x), torch::full({b}, t, context.options()), cond);
   BackboneFeatures out;

@@ -352,16 +352,14 @@ at::Tensor VideoUNetImpl::sample(const at::Tensor& context, const VideoCondition
   return diffusion::sample_edm(d, noise * e.sigma_max, sigmas, kind);
 }
 
-BackboneFeatures VideoUNetImpl::features(const at::Tensor& context, const VideoConditioning& cond,
-                                         std::optional<double> sigma_opt, uint64_t seed) {
+BackboneFeatures VideoUNetImpl::features_from_noise(const at::Tensor& context, const VideoConditioning& cond,
+                                                    const at::Tensor& eps, std::optional<double> sigma_opt) {
   const auto& s = options.shape;
   check_shape(context, {-1, s.context_frames, s.channels, s.height, s.width}, "context latents");
   const int64_t b = context.size(0), f = s.context_frames + s.future_frames;
+  check_shape(eps, {b, s.future_frames, s.channels, s.height, s.width}, "feature noise [B, H_v, C, h, w]");
   const double sigma = sigma_opt.value_or(options.feature_sigma);
   // The future is unknown: the last context frame held still, noised to σ (in-distribution for the network).
-  auto gen = at::detail::createCPUGenerator(seed);
-  const at::Tensor eps = torch::randn({b, s.future_frames, s.channels, s.height, s.width}, gen, torch::kFloat)
-                             .to(context.device());
   const at::Tensor x = context.narrow(1, s.context_frames - 1, 1).expand_as(eps) + sigma * eps;
   const at::Tensor sig = torch::full({b}, sigma, context.options());
   const auto c = precond.coefficients(sig);

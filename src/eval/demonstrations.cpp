@@ -74,7 +74,8 @@ CollectSummary collect_demonstrations(const std::string& task, const std::string
     if (s.attempts >= max_attempts)
       throw Error(fmt::format("collect {}: the expert failed {} of {} episodes; giving up (fix the expert or keep "
                               "failed episodes)", spec.name, s.attempts - s.successes, s.attempts));
-    const uint64_t seed = core::derive_seed(o.seed, fmt::format("collect/{}/{}", spec.name, s.attempts));
+    const uint64_t seed =
+        core::derive_seed(o.seed, fmt::format("collect/{}/{}", spec.name, s.attempts)) | kCollectionSeedBit;
     ++s.attempts;
     bool ok = false;
     data::Episode ep = run_expert_episode(env, *expert, seed, &ok);

@@ -30,7 +30,8 @@ EvalOptions EvalOptions::from(const core::Config& cfg) {
 
 void EvalOptions::validate() const {
   if (episodes < 1) throw Error("eval.episodes must be ≥ 1");
-  if (seed_base < 0) throw Error("eval.seed_base must be ≥ 0");
+  // Below 2^62: collection seeds have bit 63 set (kCollectionSeedBit), so evaluation never replays a demo.
+  if (seed_base < 0 || seed_base >= (int64_t{1} << 62)) throw Error("eval.seed_base must be in [0, 2^62)");
   if (num_envs < 1) throw Error("eval.num_envs must be ≥ 1");
   if (videos_per_task < 0) throw Error("eval.videos_per_task must be ≥ 0");
   for (double t : timing_thresholds)

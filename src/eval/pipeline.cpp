@@ -110,6 +110,22 @@ std::string stage1_dir(const std::string& out, const std::string& backbone, bool
   return fmt::format("{}/stage1_{}{}", out, backbone, norecon ? "_norecon" : "");
 }
 
+// The memoryless run that continues the shared memoryless phase for as many steps as the memory phase adds, so the
+// "none" variant's backbone gets the same Stage 1 compute as the memory variants' (PipelinePlan::equal_compute).
+std::string stage1_none_dir(const std::string& out, const std::string& backbone) {
+  return fmt::format("{}/stage1_{}_none", out, backbone);
+}
+
+// Copies the newest checkpoint of `from` into the run folder `to` (unless it has one), so a run resumes from it.
+void seed_run_folder(const std::string& from, const std::string& to) {
+  const auto shared = train::latest_checkpoint(from);
+  if (!shared || train::latest_checkpoint(to)) return;
+  const fs::path dst = fs::path(to) / "checkpoints" / fs::path(*shared).filename();
+  core::make_dirs(dst.parent_path().string());
+  fs::copy_file(*shared, dst.string() + ".tmp", fs::copy_options::overwrite_existing);
+  fs::rename(dst.string() + ".tmp", dst);
+}
+
 std::string stage2_dir(const std::string& out, const std::string& backbone, const std::string& variant) {
   return fmt::format("{}/stage2_{}_{}", out, backbone, variant == kShuffled ? "full" : variant);
 }
@@ -414,6 +430,7 @@ PipelinePlan PipelinePlan::from(const core::Config& cfg, const std::string& sect
   p.recon_ablation = cfg.get_or<bool>(s + "recon_ablation", false);
   p.shuffled_control = cfg.get_or<bool>(s + "shuffled_control", false);
   p.heldout_demos = cfg.get_or<int64_t>(s + "heldout_demos", 0);
+  p.equal_compute = cfg.get_or<bool>(s + "equal_compute", false);
   p.overrides = get_list<std::string>(cfg, s + "overrides", {});
   // Validate the names up front so a typo fails before hours of training.
   for (const auto& t : p.tasks) sim::find_task(t);
@@ -520,22 +537,26 @@ PipelineResult run_pipeline(const core::Config& base_cfg, const PipelinePlan& pl
     if (plan.recon_ablation)
       phases.run("stage1/" + b + "_norecon", [&] {
         // The memoryless phase does not see L_recon: the ablation shares the main run's instead of repeating it.
-        const std::string own = stage1_dir(out, b, true) + "/memoryless";
-        const auto shared = train::latest_checkpoint(stage1_dir(out, b, false) + "/memoryless");
-        if (shared && !train::latest_checkpoint(own)) {
-          const fs::path dst = fs::path(own) / "checkpoints" / fs::path(*shared).filename();
-          core::make_dirs(dst.parent_path().string());
-          fs::copy_file(*shared, dst.string() + ".tmp", fs::copy_options::overwrite_existing);
-          fs::rename(dst.string() + ".tmp", dst);
-        }
+        seed_run_folder(stage1_dir(out, b, false) + "/memoryless", stage1_dir(out, b, true) + "/memoryless");
         train::run_stage1(variant_config(cfg, b, kNoRecon), training_data(), ae_path, stage1_dir(out, b, true), {});
+      });
+    const bool none_own_stage1 = plan.equal_compute && need_memory &&
+                                 std::find(plan.variants.begin(), plan.variants.end(), "none") != plan.variants.end();
+    if (none_own_stage1)
+      phases.run("stage1/" + b + "_none", [&] {
+        core::Config nc = variant_config(cfg, b, "none");
+        const auto s1 = train::Stage1Options::from(cfg);
+        nc.set(fmt::format("stage1.max_steps={}", s1.memoryless_steps + s1.max_steps));
+        seed_run_folder(stage1_dir(out, b, false) + "/memoryless", stage1_none_dir(out, b) + "/memoryless");
+        train::run_stage1(nc, training_data(), ae_path, stage1_none_dir(out, b), {});
       });
     for (const auto& v : settings) {
       if (v == kShuffled) continue;  // evaluates the full model's weights
       const core::Config vc = variant_config(cfg, b, v);
       vc.write(fmt::format("{}/configs/{}_{}.toml", report_dir, b, v));
       phases.run(fmt::format("stage2/{}/{}", b, v), [&] {
-        const std::string s1 = train::resolve_stage1_checkpoint(stage1_dir(out, b, v == kNoRecon), vc);
+        const std::string s1 = train::resolve_stage1_checkpoint(
+            v == "none" && none_own_stage1 ? stage1_none_dir(out, b) : stage1_dir(out, b, v == kNoRecon), vc);
         train::run_stage2(vc, training_data(), s1, stage2_dir(out, b, v), {});
       });
     }

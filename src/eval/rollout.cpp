@@ -43,8 +43,9 @@ void run_batch(policy::Policy& policy, const std::string& task, const RolloutOpt
   sim::EnvOptions env_opts;
   env_opts.resolution = static_cast<int>(policy.processor().options().image_height());
   env_opts.render_eye_in_hand = false;
-  // The policy decides when to stop (Cue Gate); the env only ends an episode on failure or at t_max.
-  env_opts.success_hold_steps = -1;
+  // The policy decides when to stop (Cue Gate); the env only ends an episode on failure or at t_max, unless the
+  // oracle ends it the moment its last subgoal counts.
+  env_opts.success_hold_steps = o.oracle_stop ? 0 : -1;
   env_opts.max_steps = static_cast<int>(o.max_steps);
   std::vector<sim::Env> envs;
   std::vector<sim::Observation> obs;

@@ -22,6 +22,17 @@ int backbone_rank(const std::string& backbone) {
   return 2;
 }
 
+std::pair<double, double> wilson_interval(int64_t successes, int64_t n, double z) {
+  if (n < 0 || successes < 0 || successes > n || !(z > 0))
+    throw Error("wilson_interval: need 0 <= successes <= n and z > 0, got " + std::to_string(successes) + " of " +
+                std::to_string(n) + " at z = " + std::to_string(z));
+  if (n == 0) return {0.0, 1.0};
+  const double nn = static_cast<double>(n), p = static_cast<double>(successes) / nn, z2 = z * z;
+  const double centre = (p + z2 / (2 * nn)) / (1 + z2 / nn);
+  const double half = z / (1 + z2 / nn) * std::sqrt(p * (1 - p) / nn + z2 / (4 * nn * nn));
+  return {std::max(0.0, centre - half), std::min(1.0, centre + half)};
+}
+
 namespace {
 using Key = std::tuple<int, std::string, int, std::string, std::string>;
 Key key_of(const std::string& variant, const std::string& backbone, const std::string& task) {
@@ -59,6 +70,7 @@ std::vector<TaskSummary> summarize(const std::vector<EpisodeResult>& episodes) {
   for (auto& [k, a] : groups) {
     const double n = static_cast<double>(a.s.episodes);
     a.s.success_rate = static_cast<double>(a.successes) / n;
+    std::tie(a.s.success_lo, a.s.success_hi) = wilson_interval(a.successes, a.s.episodes);
     a.s.tiered_success = a.tiered / n;
     a.s.mean_steps = a.steps / n;
     a.s.mean_steps_success =
@@ -154,7 +166,8 @@ Table success_table(const std::vector<TaskSummary>& summaries, const TableLayout
 Table task_detail_table(const std::vector<TaskSummary>& summaries) {
   Table t;
   t.title = "Per-task results";
-  t.columns = {"variant", "backbone", "task", "episodes", "success %", "tiered %", "mean steps", "mean steps (success)"};
+  t.columns = {"variant", "backbone", "task", "episodes", "success %", "95 % CI lo", "95 % CI hi", "tiered %",
+               "mean steps", "mean steps (success)"};
   for (EndReason r : all_end_reasons()) t.columns.push_back("end: " + to_string(r));
   for (const auto& s : summaries) {
     std::vector<Cell> row{Cell::text(s.variant),
@@ -162,6 +175,8 @@ Table task_detail_table(const std::vector<TaskSummary>& summaries) {
                           Cell::text(s.task),
                           Cell::integer(s.episodes),
                           Cell::number(100.0 * s.success_rate, 1),
+                          Cell::number(100.0 * s.success_lo, 1),
+                          Cell::number(100.0 * s.success_hi, 1),
                           Cell::number(100.0 * s.tiered_success, 1),
                           Cell::number(s.mean_steps, 1),
                           std::isnan(s.mean_steps_success) ? Cell::missing() : Cell::number(s.mean_steps_success, 1)};

@@ -99,7 +99,9 @@ Policy Policy::load(const std::string& checkpoint_path, const std::vector<std::s
   const core::CheckpointInfo info = core::read_checkpoint_info(checkpoint_path);
   core::Config cfg = core::Config::from_string(info.config_toml, checkpoint_path);
   // Only the runtime's own settings may change: the weights were trained for everything else.
-  static const std::vector<std::string> kRuntimeKeys = {"policy.replan_every", "policy.max_steps", "cue_gate.tau"};
+  // recap.shuffle_history is the shuffled-memory control: the same weights reading a permuted history.
+  static const std::vector<std::string> kRuntimeKeys = {"policy.replan_every", "policy.max_steps", "cue_gate.tau",
+                                                        "recap.shuffle_history"};
   for (const auto& o : runtime_overrides) {
     const size_t eq = o.find('=');
     if (eq == std::string::npos) throw Error("policy override \"" + o + "\" must read key=value");
@@ -108,8 +110,11 @@ Policy Policy::load(const std::string& checkpoint_path, const std::vector<std::s
     key.erase(0, key.find_first_not_of(" \t"));
     if (std::find(kRuntimeKeys.begin(), kRuntimeKeys.end(), key) == kRuntimeKeys.end())
       throw Error("cannot override \"" + key + "\" when loading a policy: only policy.replan_every, " +
-                  "policy.max_steps and cue_gate.tau change at run time; retrain to change the rest");
-    cfg.set(key + "=" + o.substr(eq + 1));
+                  "policy.max_steps, cue_gate.tau and recap.shuffle_history change at run time; retrain to change the rest");
+    if (key == "recap.shuffle_history" && !memory::MemoryConfig::from(cfg).enabled())
+      throw Error(checkpoint_path + ": the shuffled-memory control needs a checkpoint with memory, but its run.variant "
+                  "is \"none\"");
+    cfg.set(key + "=" + o.substr(eq + 1), /*allow_new=*/key == "recap.shuffle_history");
   }
   PolicyModel model(cfg);
   core::load_checkpoint(checkpoint_path, *model, nullptr, /*restore_rng=*/false);

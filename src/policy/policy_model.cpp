@@ -111,12 +111,16 @@ memory::RecapOutput PolicyModelImpl::compress(const memory::HistoryBatch& histor
 }
 
 backbone::BackboneFeatures PolicyModelImpl::features(const PolicyBatch& batch, uint64_t seed) {
+  return features(batch, backbone->feature_noise(batch.context.size(0), seed).to(batch.context.device()));
+}
+
+backbone::BackboneFeatures PolicyModelImpl::features(const PolicyBatch& batch, const at::Tensor& noise) {
   backbone::VideoConditioning cond{batch.text.tokens, batch.text.mask, {}, {}};
   if (memory_config.in_backbone()) {
     cond.memory = batch.memory.tokens;
     cond.memory_mask = batch.memory.mask;
   }
-  return backbone->features(batch.context, cond, std::nullopt, seed);
+  return backbone->features_from_noise(batch.context, cond, noise);
 }
 
 namespace {

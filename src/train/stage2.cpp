@@ -29,6 +29,8 @@ Stage2Options Stage2Options::from(const core::Config& cfg) {
   o.probe_every = cfg.get_or<int64_t>("stage2.probe_every", o.probe_every);
   o.probe_windows = cfg.get_or<int64_t>("stage2.probe_windows", o.probe_windows);
   o.noise_samples = cfg.get_or<int64_t>("stage2.noise_samples", o.noise_samples);
+  o.cache_features = cfg.get_or<bool>("stage2.cache_features", o.cache_features);
+  o.feature_cache_gb = cfg.get_or<double>("stage2.feature_cache_gb", o.feature_cache_gb);
   o.optimizer = OptimizerOptions::from(cfg, "stage2");
   o.validate();
   return o;
@@ -41,6 +43,7 @@ void Stage2Options::validate() const {
   if (sigma_clip < 0) throw Error("history.sigma_clip must be >= 0");
   if (frame_stride < 1) throw Error("policy.frame_stride must be >= 1");
   if (noise_samples < 1) throw Error("stage2.noise_samples must be >= 1");
+  if (!(feature_cache_gb >= 0)) throw Error("stage2.feature_cache_gb must be >= 0");
   if (probe_every < 0 || probe_windows < 1) throw Error("stage2.probe_every must be >= 0 and stage2.probe_windows >= 1");
   if (probe_every > 0 && (log_every < 1 || probe_every % log_every != 0))
     throw Error("stage2.probe_every = " + std::to_string(probe_every) + " must be a multiple of stage2.log_every = " +
@@ -108,6 +111,16 @@ Stage2Task::Stage2Task(policy::PolicyModel model, const TrainingData& data, Stag
     data::WindowSampler probe_sampler(data.lengths(), probe_options);
     probe_windows_ = probe_sampler.sample(0, options_.probe_windows);
   }
+  // Frozen work once: the backbone's features when it does not read the memory.
+  if (options_.cache_features && !model_->memory_config.in_backbone())
+    cache_ = FeatureCache::build(*model_, data, sampler_, text_, seed_,
+                                 FeatureCacheOptions{32, options_.feature_cache_gb});
+}
+
+backbone::BackboneFeatures Stage2Task::features(const std::vector<data::Window>& windows,
+                                                const policy::PolicyBatch& pb) {
+  if (cache_) return cache_->gather(windows);
+  return model_->features(pb, window_feature_noise(*model_->backbone, windows, seed_));
 }
 
 std::map<std::string, double> Stage2Task::probe() {
@@ -121,8 +134,7 @@ std::map<std::string, double> Stage2Task::probe() {
   pb.memory = m.has_memory() ? m.compress(b.history) : m.no_memory(b.context.size(0));
   if (m.proprio_dim() > 0) pb.proprio = (b.proprio - m.normalizer->proprio_mean) / m.normalizer->proprio_std;
   const at::Tensor actions = (b.actions - m.normalizer->action_mean) / m.normalizer->action_std;
-  const uint64_t s = core::derive_seed(seed_, "stage2/probe");
-  const at::Tensor sampled = m.sample_actions(m.features(pb, s), pb, s);
+  const at::Tensor sampled = m.sample_actions(features(probe_windows_, pb), pb, core::derive_seed(seed_, "stage2/probe"));
   m.train();
   return {{"probe_action_err", (sampled - actions).abs().mean().item<double>()},
           {"probe_mean_action_err", actions.abs().mean().item<double>()}};
@@ -145,7 +157,7 @@ StepOutput Stage2Task::compute_loss(int64_t step) {
   // Normalised proprio and actions with the statistics stored in the model.
   if (m.proprio_dim() > 0) pb.proprio = (b.proprio - m.normalizer->proprio_mean) / m.normalizer->proprio_std;
   at::Tensor actions = (b.actions - m.normalizer->action_mean) / m.normalizer->action_std;
-  backbone::BackboneFeatures f = m.features(pb, core::derive_seed(seed_, "stage2/features/" + std::to_string(step)));
+  backbone::BackboneFeatures f = features(windows, pb);
   policy::ActionLoss al = m.action_loss(f, pb, actions, c10::nullopt, options_.noise_samples);
   StepOutput out;
   out.loss = al.loss;

@@ -2,15 +2,20 @@
 
 #include <algorithm>
 #include <filesystem>
+#include <map>
+#include <optional>
 
+#include <fmt/format.h>
 #include <spdlog/spdlog.h>
 #include <torch/torch.h>
 
 #include "memoryvam/backbone/frame_encoder.h"
 #include "memoryvam/core/error.h"
+#include "memoryvam/core/fingerprint.h"
 #include "memoryvam/core/module_io.h"
 #include "memoryvam/data/embedding_cache.h"
 #include "memoryvam/data/hdf5_dataset.h"
+#include "memoryvam/data/latent_cache.h"
 #include "memoryvam/memory/cue_gate.h"
 #include "memoryvam/memory/history_cache.h"
 #include "memoryvam/memory/recap_compressor.h"
@@ -63,16 +68,36 @@ TrainingData TrainingData::load(const std::vector<std::string>& files, const Tra
                                 backbone::ImageAutoencoder* autoencoder) {
   TrainingData data;
   torch::NoGradGuard no_grad;
+  const std::string ae_fingerprint =
+      autoencoder ? core::module_fingerprint(**autoencoder) + "@" + std::to_string((*autoencoder)->options.image_size())
+                  : "";
   for (const auto& file : files) {
     data::DatasetReader reader(file);
     data::EmbeddingCache cache;
     if (options.embeddings) cache = data::read_embedding_cache(data::embedding_cache_path(file), options.encoder_name);
-    int64_t used = 0;
+    // Latents from the cache next to the file when it was made by this autoencoder from this file; else encoded
+    // again (and the cache rewritten).
+    const std::string latent_path = data::latent_cache_path(file);
+    std::optional<data::LatentCache> latents;
+    if (autoencoder && options.latent_cache) {
+      latents = data::read_latent_cache(latent_path);
+      const std::string fp = data::dataset_fingerprint(file);
+      if (latents && (latents->autoencoder != ae_fingerprint || latents->dataset != fp)) {
+        spdlog::info("{}: was made {}; encoding the frames again", latent_path,
+                     latents->autoencoder != ae_fingerprint ? "by another autoencoder" : "from another version of the dataset");
+        latents.reset();
+      }
+      if (!latents) latents = data::LatentCache{ae_fingerprint, fp, {}};
+    }
+    bool dirty = false;  // the cache gained latents and is rewritten after the file
+    int64_t used = 0, from_cache = 0;
     for (int64_t i = 0; i < reader.size(); ++i) {
       if (options.max_demos_per_file > 0 && used >= options.max_demos_per_file) break;
       const std::string& demo = reader.info().demos[static_cast<size_t>(i)];
+      const auto hit = latents ? latents->demos.find(demo) : std::map<std::string, at::Tensor>::iterator();
+      const bool cached = latents && hit != latents->demos.end();
       data::ReadOptions ro;
-      ro.images = autoencoder != nullptr;
+      ro.images = autoencoder != nullptr && !cached;
       data::Episode ep = reader.read(i, ro);
       if (options.successful_only && !ep.success) continue;
       TrainingEpisode te;
@@ -83,7 +108,13 @@ TrainingData TrainingData::load(const std::vector<std::string>& files, const Tra
       te.proprio = at::cat({ep.ee_pos, ep.ee_ori, ep.gripper_states}, 1).to(at::kFloat);
       const int64_t T = te.actions.size(0);
       // Latents of every frame, computed once in batches by the frozen autoencoder.
-      if (autoencoder) {
+      if (cached) {
+        if (hit->second.size(0) != T)
+          throw Error(latent_path + ": " + demo + " has " + std::to_string(hit->second.size(0)) + " latents but " +
+                      std::to_string(T) + " frames although the dataset is unchanged; delete the file to rebuild it");
+        te.latents = hit->second;
+        ++from_cache;
+      } else if (autoencoder) {
         const int64_t size = (*autoencoder)->options.image_size();
         std::vector<at::Tensor> parts;
         for (int64_t s = 0; s < T; s += options.encode_batch) {
@@ -91,6 +122,10 @@ TrainingData TrainingData::load(const std::vector<std::string>& files, const Tra
           parts.push_back((*autoencoder)->to_latents(frames_for_autoencoder(ep.agentview_rgb.narrow(0, s, n), size)));
         }
         te.latents = at::cat(parts, 0);
+        if (latents) {
+          latents->demos[demo] = te.latents;
+          dirty = true;
+        }
       }
       // History embeddings from the cache, which must match the demo frame for frame.
       if (options.embeddings) {
@@ -106,7 +141,16 @@ TrainingData TrainingData::load(const std::vector<std::string>& files, const Tra
       data.add(std::move(te));
       ++used;
     }
-    spdlog::info("training data: {} demos from {}", used, file);
+    if (dirty) {
+      try {
+        data::write_latent_cache(latent_path, *latents);
+      } catch (const std::exception& e) {
+        spdlog::warn("{}: could not write the latent cache ({}); the next run encodes the frames again", latent_path,
+                     e.what());
+      }
+    }
+    spdlog::info("training data: {} demos from {}{}", used, file,
+                 from_cache ? fmt::format(" ({} with latents from its cache)", from_cache) : std::string());
   }
   if (data.episodes_.empty()) throw Error("training data: no (successful) demos in the given files");
   return data;

@@ -88,9 +88,34 @@ TEST(SuccessTable, LayoutOverridesAndDetail) {
   EXPECT_EQ(table2_layout(cfg).tasks[4], "e");
   const auto d = task_detail_table(summarize(sample_summary_episodes()));
   ASSERT_EQ(d.rows.size(), 3u);
-  EXPECT_EQ(d.columns.size(), 8u + all_end_reasons().size());
+  EXPECT_EQ(d.columns.size(), 10u + all_end_reasons().size());
   EXPECT_DOUBLE_EQ(*d.rows[2][4].value, 75.0);
-  EXPECT_TRUE(d.rows[0][7].is_missing);
+  EXPECT_NEAR(*d.rows[2][5].value, 30.1, 0.05);  // Wilson 95 % of 3 / 4
+  EXPECT_NEAR(*d.rows[2][6].value, 95.4, 0.05);
+  EXPECT_TRUE(d.rows[0][9].is_missing);
+}
+
+// Wilson score intervals at 95 %: Newcombe (1998), Stat. Med. 17, Table II, method 3 (81/263, 15/148, 0/20, 1/29);
+// 0/10 and 50/50 are the well-known 0.2775 and 0.9287 bounds.
+TEST(SuccessTable, WilsonIntervalMatchesNewcombe) {
+  auto expect = [](int64_t k, int64_t n, double lo, double hi) {
+    const auto [l, h] = wilson_interval(k, n);
+    EXPECT_NEAR(l, lo, 5e-5) << k << "/" << n;
+    EXPECT_NEAR(h, hi, 5e-5) << k << "/" << n;
+  };
+  expect(81, 263, 0.2553, 0.3662);
+  expect(15, 148, 0.0624, 0.1605);
+  expect(0, 20, 0.0, 0.1611);
+  expect(1, 29, 0.0061, 0.1718);
+  expect(0, 10, 0.0, 0.2775);
+  const auto [l, h] = wilson_interval(50, 50);
+  EXPECT_NEAR(l, 0.9287, 5e-5);
+  EXPECT_DOUBLE_EQ(h, 1.0);
+  EXPECT_THROW(wilson_interval(3, 2), Error);
+  EXPECT_THROW(wilson_interval(-1, 2), Error);
+  const auto s = summarize(sample_summary_episodes());
+  EXPECT_DOUBLE_EQ(s[0].success_lo, 0.0);  // none / bowl_x3: 0 of 2
+  EXPECT_NEAR(s[0].success_hi, 0.6576, 5e-5);
 }
 
 }  // namespace

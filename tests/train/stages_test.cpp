@@ -1,6 +1,7 @@
 // Autoencoder, embedding cache, Stage 1 and Stage 2 on the tiny preset and a synthetic two-task dataset.
 #include <filesystem>
 #include <fstream>
+#include <map>
 
 #include <nlohmann/json.hpp>
 
@@ -362,6 +363,50 @@ TEST_F(TrainStages, Stage2ProbeLogsTheSampledActionError) {
   core::Config bad = cfg();
   bad.set("stage2.log_every=3");
   EXPECT_THROW(Stage2Options::from(bad), mvam::Error);
+}
+
+// The feature cache changes nothing but the cost: Stage 2 with cached backbone features logs the same losses and
+// probes, and ends on the same weights, as recomputing them every step (none and pathway2, both backbones), to
+// float32 rounding.
+TEST_F(TrainStages, Stage2WithCachedFeaturesTrainsLikeRecomputingThem) {
+  auto read_metrics = [](const std::string& dir) {
+    std::ifstream in(dir + "/metrics.jsonl");
+    std::vector<nlohmann::json> lines;
+    for (std::string line; std::getline(in, line);) lines.push_back(nlohmann::json::parse(line));
+    return lines;
+  };
+  for (const std::string bb : {"unet", "dit"}) {
+    core::Config c1 = cfg();
+    c1.set("run.backbone=\"" + bb + "\"");
+    const std::string s1 = dir_->file("s1_cache_" + bb);
+    run_stage1(c1, files_, ae_, s1, {});
+    for (const std::string variant : {"none", "pathway2"}) {
+      SCOPED_TRACE(bb + "/" + variant);
+      core::Config c = c1;
+      c.set("run.variant=\"" + variant + "\"");
+      const std::string ckpt = resolve_stage1_checkpoint(s1, c);
+      std::vector<std::vector<nlohmann::json>> runs;
+      std::vector<std::map<std::string, at::Tensor>> weights;
+      for (const bool cached : {true, false}) {
+        core::Config cc = c;
+        cc.set(std::string("stage2.cache_features=") + (cached ? "true" : "false"));
+        const std::string out = dir_->file("s2_cache_" + bb + variant + (cached ? "_on" : "_off"));
+        weights.push_back(core::read_safetensors(run_stage2(cc, files_, ckpt, out, {}).last_checkpoint).tensors);
+        runs.push_back(read_metrics(out));
+      }
+      ASSERT_EQ(runs[0].size(), 4u);
+      ASSERT_EQ(runs[1].size(), runs[0].size());
+      // Equal to float32 rounding: a batch's features differ from the cached ones by the BLAS summation order only.
+      for (size_t i = 0; i < runs[0].size(); ++i)
+        for (const char* key : {"loss", "action", "eos", "probe_action_err"})
+          if (runs[0][i].contains(key)) {
+            const double a = runs[0][i][key].get<double>(), b = runs[1][i][key].get<double>();
+            EXPECT_NEAR(a, b, 1e-5 * std::max(1.0, std::abs(b))) << key << " at line " << i;
+          }
+      for (const auto& [k, v] : weights[0])
+        if (k.rfind("model/", 0) == 0) EXPECT_TRUE(mvam::test::all_close(v, weights[1].at(k), 1e-4)) << k;
+    }
+  }
 }
 
 // Stage 2 of every variant that uses memory, for both backbones: what trains, what stays frozen, and that the

@@ -7,6 +7,7 @@
 #include "memoryvam/eval/rollout.h"
 #include "memoryvam/eval/success_table.h"
 #include "memoryvam/eval/table.h"
+#include "memoryvam/memory/memory_config.h"
 #include "memoryvam/policy/policy.h"
 #include "memoryvam/sim/task.h"
 
@@ -15,13 +16,21 @@ namespace mvam::cli {
 namespace {
 
 struct EvalArgs {
-  std::string checkpoint, out = "runs/eval", variant = "full", backbone = "unet";
+  std::string checkpoint, out = "runs/eval", variant, backbone;
   std::vector<std::string> tasks, overrides;
-  int64_t episodes = 20, num_envs = 10, videos = 2;
+  int64_t episodes = 20, num_envs = 10, videos = 2, seed_base = 1000000;
+  bool oracle_stop = false, shuffled_memory = false;
 };
 
 void run_eval(const EvalArgs& a) {
-  policy::Policy pol = policy::Policy::load(a.checkpoint, a.overrides);
+  std::vector<std::string> overrides = a.overrides;
+  if (a.shuffled_memory) overrides.push_back("recap.shuffle_history=true");
+  policy::Policy pol = policy::Policy::load(a.checkpoint, overrides);
+  // Labels default to what the checkpoint is, so a memoryless policy is never reported as "full".
+  const auto& model = *pol.model();
+  const std::string variant = !a.variant.empty() ? a.variant
+                              : memory::to_string(model.memory_config.variant) + (a.shuffled_memory ? "_shuffled" : "");
+  const std::string backbone = a.backbone.empty() ? model.kind : a.backbone;
   const auto tasks = a.tasks.empty() ? sim::task_names() : a.tasks;
   for (const auto& t : tasks) sim::find_task(t);
   core::make_dirs(a.out);
@@ -29,9 +38,11 @@ void run_eval(const EvalArgs& a) {
   for (const auto& task : tasks) {
     eval::RolloutOptions ro;
     ro.episodes = a.episodes;
+    ro.seed_base = a.seed_base;
+    ro.oracle_stop = a.oracle_stop;
     ro.num_envs = a.num_envs;
-    ro.variant = a.variant;
-    ro.backbone = a.backbone;
+    ro.variant = variant;
+    ro.backbone = backbone;
     ro.video_dir = a.out + "/videos";
     ro.videos = a.videos;
     const auto eps = eval::run_rollouts(pol, task, ro);
@@ -56,12 +67,24 @@ void add_eval_command(CLI::App& app) {
                   "override a runtime setting of the policy: policy.replan_every, policy.max_steps or cue_gate.tau "
                   "(repeatable), e.g. --set policy.replan_every=8");
   cmd->add_option("--tasks", a->tasks, "tasks (default: all fifteen)")->delimiter(',');
-  cmd->add_option("--episodes", a->episodes, "episodes per task (seeds from eval.seed_base, disjoint from training)")
-      ->capture_default_str();
-  cmd->add_option("--num-envs", a->num_envs, "environments stepped in lockstep")->capture_default_str();
-  cmd->add_option("--videos", a->videos, "rollout videos per task")->capture_default_str();
-  cmd->add_option("--variant", a->variant, "label for the results")->capture_default_str();
-  cmd->add_option("--backbone", a->backbone, "label for the results")->capture_default_str();
+  cmd->add_option("--episodes", a->episodes, "episodes per task (seeds seed-base + i, disjoint from training)")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  cmd->add_option("--seed-base", a->seed_base,
+                  "first evaluation seed; episode i starts from seed-base + i (collection seeds have the top bit set, "
+                  "so any seed below 2^62 is unseen in training)")
+      ->capture_default_str()
+      ->check(CLI::Range(int64_t{0}, int64_t{1} << 62));
+  cmd->add_flag("--oracle-stop", a->oracle_stop,
+                "end each episode as soon as its last subgoal counts (the base skill, without the stopping decision)");
+  cmd->add_flag("--shuffled-memory", a->shuffled_memory,
+                "shuffled-memory control: permute the history before compression (memory checkpoints only)");
+  cmd->add_option("--num-envs", a->num_envs, "environments stepped in lockstep")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  cmd->add_option("--videos", a->videos, "rollout videos per task")->capture_default_str()->check(CLI::NonNegativeNumber);
+  cmd->add_option("--variant", a->variant, "label for the results (default: the checkpoint's run.variant)");
+  cmd->add_option("--backbone", a->backbone, "label for the results (default: the checkpoint's run.backbone)");
   cmd->add_option("--out", a->out, "output folder")->capture_default_str();
   cmd->callback([a] { run_eval(*a); });
 }

@@ -4,6 +4,7 @@
 #include <fmt/format.h>
 
 #include "commands.h"
+#include "memoryvam/eval/checkpoint_demo.h"
 #include "memoryvam/eval/pipeline.h"
 #include "memoryvam/eval/report.h"
 
@@ -15,7 +16,19 @@ struct PipelineArgs {
   PresetOptions preset;
   std::vector<std::string> tasks;
   std::string out;
+  bool train = false;
 };
+
+// demo without --train: evaluate the shipped checkpoints ([demo] checkpoints) instead of training.
+void run_checkpoint_demo(const PipelineArgs& args) {
+  core::Config cfg = args.preset.resolve();
+  eval::CheckpointDemoPlan plan = eval::CheckpointDemoPlan::from(cfg);
+  if (!args.out.empty()) plan.out_dir = args.out;
+  if (!args.tasks.empty()) plan.tasks = args.tasks;
+  const auto r = eval::run_checkpoint_demo(plan);
+  fmt::print("\n{}\n", r.summary_markdown);
+  fmt::print("demo finished in {}; report: {}\n", eval::format_duration(r.wall_seconds), r.report_path);
+}
 
 void add_pipeline_command(CLI::App& app, const std::string& name, const std::string& help) {
   auto args = std::make_shared<PipelineArgs>();
@@ -23,7 +36,12 @@ void add_pipeline_command(CLI::App& app, const std::string& name, const std::str
   args->preset.add_to(cmd);
   cmd->add_option("--tasks", args->tasks, "tasks to run (default: the preset's [" + name + "] tasks)");
   cmd->add_option("--out", args->out, "run folder (default: the preset's [" + name + "] out_dir); rerun to resume");
+  if (name == "demo")
+    cmd->add_flag("--train", args->train,
+                  "train from scratch (collect, autoencoder, Stage 1, Stage 2, evaluate) instead of evaluating the "
+                  "trained checkpoints in [demo] checkpoints");
   cmd->callback([args, name] {
+    if (name == "demo" && !args->train) return run_checkpoint_demo(*args);
     core::Config cfg = args->preset.resolve();
     eval::PipelinePlan plan = eval::PipelinePlan::from(cfg, name);
     if (!args->out.empty()) plan.out_dir = args->out;
@@ -46,7 +64,8 @@ void add_pipeline_command(CLI::App& app, const std::string& name, const std::str
 
 void add_demo_command(CLI::App& app) {
   add_pipeline_command(app, "demo",
-                       "short reproduce: 3 tasks (counting, place-and-return, shell game), full model vs no memory");
+                       "the memory effect: the trained checkpoints (full, none, shuffled memory) on 3 memory tasks; "
+                       "--train: a short reproduce from scratch instead");
 }
 
 void add_reproduce_command(CLI::App& app) {

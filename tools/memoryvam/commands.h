@@ -37,5 +37,6 @@ void add_bench_memory_command(CLI::App& app);
 /// `train autoencoder|stage1|stage2`.
 void add_train_command(CLI::App& app);
 void add_embed_command(CLI::App& app);
+void add_export_command(CLI::App& app);
 
 }  // namespace mvam::cli

@@ -122,8 +122,14 @@ class VideoBackbone {
 
   /// Features from one forward pass with the future frames replaced by noise at `level` (default: the preset's
   /// feature level; the noise is drawn from a generator seeded with `seed`, so features are deterministic).
-  virtual BackboneFeatures features(const at::Tensor& context, const VideoConditioning& cond,
-                                    std::optional<double> level = std::nullopt, uint64_t seed = 0) = 0;
+  BackboneFeatures features(const at::Tensor& context, const VideoConditioning& cond,
+                            std::optional<double> level = std::nullopt, uint64_t seed = 0);
+  /// The same pass with the future frames' noise ε [B, H_v, C, h, w] given (Stage 2 draws it per window, so a
+  /// window's features do not depend on the batch it lands in).
+  virtual BackboneFeatures features_from_noise(const at::Tensor& context, const VideoConditioning& cond,
+                                               const at::Tensor& noise, std::optional<double> level = std::nullopt) = 0;
+  /// The feature noise ε [batch, H_v, C, h, w] that features() draws for `seed` (standard normal, CPU).
+  at::Tensor feature_noise(int64_t batch, uint64_t seed) const;
 
   /// Generates H_v future frames [B, H_v, C, h, w] after context [B, r, C, h, w]. No gradient is tracked.
   virtual at::Tensor sample(const at::Tensor& context, const VideoConditioning& cond,

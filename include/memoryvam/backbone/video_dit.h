@@ -109,8 +109,8 @@ class VideoDiTImpl : public torch::nn::Cloneable<VideoDiTImpl>, public VideoBack
   /// Velocity v̂ of the future frames [B, H_v, C, h, w] at x_t [B, H_v, C, h, w], t [B].
   at::Tensor velocity(const at::Tensor& context, const at::Tensor& x, const at::Tensor& t,
                       const VideoConditioning& cond);
-  BackboneFeatures features(const at::Tensor& context, const VideoConditioning& cond,
-                            std::optional<double> t = std::nullopt, uint64_t seed = 0) override;
+  BackboneFeatures features_from_noise(const at::Tensor& context, const VideoConditioning& cond,
+                                       const at::Tensor& noise, std::optional<double> t = std::nullopt) override;
   at::Tensor sample(const at::Tensor& context, const VideoConditioning& cond,
                     const SampleOptions& options = {}) override;
 

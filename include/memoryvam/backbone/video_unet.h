@@ -129,8 +129,8 @@ class VideoUNetImpl : public torch::nn::Cloneable<VideoUNetImpl>, public VideoBa
                  const NoiseDraw& draw = {}) override;
   at::Tensor denoise(const at::Tensor& context, const at::Tensor& x, const at::Tensor& sigma,
                      const VideoConditioning& cond) override;
-  BackboneFeatures features(const at::Tensor& context, const VideoConditioning& cond,
-                            std::optional<double> sigma = std::nullopt, uint64_t seed = 0) override;
+  BackboneFeatures features_from_noise(const at::Tensor& context, const VideoConditioning& cond,
+                                       const at::Tensor& noise, std::optional<double> sigma = std::nullopt) override;
   at::Tensor sample(const at::Tensor& context, const VideoConditioning& cond,
                     const SampleOptions& options = {}) override;
 

@@ -8,11 +8,15 @@
 //
 // Failed expert episodes are dropped by default (a demonstration set shows successes, like LIBERO's human demos)
 // and collection continues with further seeds until `episodes` successes are written; keep_failed writes them too
-// (attribute success = 0). Episode seeds are derived from (seed, task, attempt); evaluation uses seed_base + i.
+// (attribute success = 0). Episode seeds are derived from (seed, task, attempt) with the top bit set
+// (kCollectionSeedBit); evaluation seeds are seed_base + i below 2^62, so the two sets are disjoint by construction.
 #include <cstdint>
 #include <string>
 
 namespace mvam::eval {
+
+/// Set in every collection seed and never in an evaluation seed (EvalOptions::validate keeps those below 2^62).
+inline constexpr uint64_t kCollectionSeedBit = uint64_t{1} << 63;
 
 struct CollectOptions {
   int64_t episodes = 50;  ///< episodes to write

@@ -5,8 +5,8 @@
 //   int64_t seed = eo.episode_seed(3);            // seed of evaluation episode 3 (same for every task)
 //   auto r = mvam::eval::stop_ratio(frames, t_star, eo.stop_ratio);
 //
-// Evaluation seeds are seed_base + episode index; seed_base (default 1 000 000) keeps them disjoint from the
-// collection seeds (0, 1, 2, ... per task), as long as fewer than seed_base demonstrations are collected.
+// Evaluation seeds are seed_base + episode index, below 2^62; collection seeds have bit 63 set
+// (eval/demonstrations.h), so no evaluation episode starts where a demonstration did.
 // The control rate for the stop-ratio windows is `sim.control_hz` when the config has it, else `eval.control_hz`.
 #include <cstdint>
 #include <string>

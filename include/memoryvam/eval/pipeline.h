@@ -11,6 +11,7 @@
 //   heldout/<task>.hdf5                              held-out demonstrations for video prediction
 //   autoencoder/                                     the frozen image autoencoder
 //   stage1_<backbone>[_norecon]/{memoryless,memory}  Stage 1 runs (resumable trainer folders)
+//   stage1_<backbone>_none/memoryless                with equal_compute: the "none" variant's longer memoryless run
 //   stage2_<backbone>_<variant>/                     Stage 2 runs; their last checkpoint is the policy
 //   eval/<backbone>_<variant>/<task>.json            rollout results, one file per task (videos/ beside them)
 //   report/                                          report.md, tables (md/csv/json), plots, configs, phases.json
@@ -39,10 +40,13 @@ struct PipelinePlan {
   /// Held-out demonstrations per task (collected with their own seeds) on which the memoryless and the memory
   /// Stage 1 checkpoints are compared for video prediction (eval/video_prediction.h); 0 = skip.
   int64_t heldout_demos = 0;
+  /// The "none" variant's backbone continues the memoryless phase for the memory phase's steps too
+  /// (stage1_<backbone>_none/), so memoryless and memory models get equal Stage 1 compute.
+  bool equal_compute = false;
   /// Config overrides applied before anything is built ("stage1.max_steps=200", ...).
   std::vector<std::string> overrides;
   /// Reads [<section>]: out_dir, tasks, variants, backbones, demos_per_task, resolution, eval_episodes,
-  /// recon_ablation, shuffled_control, heldout_demos, overrides. Validates task, variant and backbone names.
+  /// recon_ablation, shuffled_control, heldout_demos, equal_compute, overrides. Validates task, variant and backbone names.
   static PipelinePlan from(const core::Config& cfg, const std::string& section);
 };
 

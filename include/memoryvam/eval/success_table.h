@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <map>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "memoryvam/eval/rollout_result.h"
@@ -26,6 +27,8 @@ struct TaskSummary {
   int64_t episodes = 0;
   /// Fraction of successful episodes, in [0, 1].
   double success_rate = 0.0;
+  /// 95 % Wilson score interval of success_rate, in [0, 1].
+  double success_lo = 0.0, success_hi = 1.0;
   /// Mean of subgoals_done / subgoals_total, in [0, 1].
   double tiered_success = 0.0;
   /// Mean control steps, over all episodes and over successful ones (NaN when none succeeded).
@@ -34,6 +37,11 @@ struct TaskSummary {
   /// Episodes per end reason (every reason present, zero counts included).
   std::map<EndReason, int64_t> end_reasons;
 };
+
+/// The Wilson score interval [lo, hi] of a binomial proportion with `successes` of `n` trials at normal quantile z
+/// (1.96: 95 %). Unlike the normal approximation it stays inside [0, 1] and is informative at 0 or n successes.
+/// n = 0 gives [0, 1]. Throws mvam::Error unless 0 <= successes <= n and z > 0.
+std::pair<double, double> wilson_interval(int64_t successes, int64_t n, double z = 1.96);
 
 /// Groups by (variant, backbone, task). Output order: variants in canonical order ("none", "pathway1",
 /// "pathway2", "full", then others alphabetically), backbones ("unet", "dit", then others), tasks alphabetically.

@@ -79,6 +79,8 @@ class PolicyModelImpl : public torch::nn::Module {
   memory::RecapOutput no_memory(int64_t batch) const;
   /// One backbone forward at its feature noise level (seeded), Pathway 1 receiving G when in_backbone().
   backbone::BackboneFeatures features(const PolicyBatch& batch, uint64_t seed = 0);
+  /// The same pass with the future frames' noise given: noise [B, H_v, C, h, w] (VideoBackbone::features_from_noise).
+  backbone::BackboneFeatures features(const PolicyBatch& batch, const at::Tensor& noise);
   /// Action loss on normalised actions [B, H_a, 7] (EDM for the diffusion head, flow matching for the DiT's).
   /// Each chunk is noised noise_samples times against the same features (Stage2Options::noise_samples).
   ActionLoss action_loss(const backbone::BackboneFeatures& features, const PolicyBatch& batch,

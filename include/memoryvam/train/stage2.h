@@ -13,11 +13,13 @@
 //                                    "runs/s2_full", {});
 #include <cstdint>
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "memoryvam/core/config.h"
 #include "memoryvam/policy/policy_model.h"
+#include "memoryvam/train/feature_cache.h"
 #include "memoryvam/train/optimizer.h"
 #include "memoryvam/train/stage1.h"
 #include "memoryvam/train/trainer.h"
@@ -44,6 +46,10 @@ struct Stage2Options {
   /// same backbone features, so the decoder sees batch_size·noise_samples (σ, ε) pairs for one backbone pass
   /// (the frozen backbone is most of a step's cost; docs/training.md).
   int64_t noise_samples = 1;
+  /// Compute the frozen backbone's features of every window once (train/feature_cache.h) when the backbone does
+  /// not read the memory (none, pathway2), instead of every step; up to feature_cache_gb of memory.
+  bool cache_features = true;
+  double feature_cache_gb = 8.0;
   OptimizerOptions optimizer;  ///< lr 1e-4 in the paper preset
   static Stage2Options from(const core::Config& cfg);
   void validate() const;
@@ -64,6 +70,8 @@ class Stage2Task : public TrainTask {
   policy::PolicyModel& model() { return model_; }
   /// The probe (see Stage2Options::probe_every): {"probe_action_err", "probe_mean_action_err"}.
   std::map<std::string, double> probe();
+  /// True when the frozen backbone's features come from the feature cache.
+  bool features_cached() const { return cache_.has_value(); }
 
  private:
   policy::PolicyModel model_;
@@ -73,6 +81,10 @@ class Stage2Task : public TrainTask {
   backbone::TextEncoding text_;
   uint64_t seed_;
   std::vector<data::Window> probe_windows_;
+  std::optional<FeatureCache> cache_;
+
+  // The backbone features of `windows` (batch pb): from the cache, or one forward with their per-window noise.
+  backbone::BackboneFeatures features(const std::vector<data::Window>& windows, const policy::PolicyBatch& pb);
 };
 
 /// Writes the dataset's action / proprio statistics into the model's normalizer.

@@ -8,7 +8,8 @@
 //   auto batch = data.batch(sampler.sample(step, 8), mc.history, /*action_horizon=*/8);
 //
 // Frames are resized (area) to the autoencoder's image_size, encoded once without gradient, and dropped; the
-// trainers never decode images.
+// trainers never decode images. The latents are kept next to each dataset (FILE.latents.safetensors), so a later
+// process with the same autoencoder reads them instead of the images.
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -49,6 +50,9 @@ struct TrainingDataOptions {
   bool successful_only = true;
   /// Frames per autoencoder batch when computing latents.
   int64_t encode_batch = 64;
+  /// Read the latents from the cache next to each file (data/latent_cache.h) when it was made by this autoencoder
+  /// from this version of the file; otherwise encode the frames and write the cache.
+  bool latent_cache = true;
 };
 
 /// A batch of windows as tensors. Latent shapes: C x h x w; r context, H_v future, H_a action frames.
