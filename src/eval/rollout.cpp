@@ -73,7 +73,7 @@ void run_batch(policy::Policy& policy, const std::string& task, const RolloutOpt
   }
   const int64_t horizon = envs[0].max_steps();
   const std::vector<std::string> instructions(n, envs[0].task().instruction);
-  policy::ActionChunker chunker(policy, n, horizon);
+  policy::ActionChunker chunker(policy, n, horizon, /*replan_every=*/0, /*gate_stops=*/!o.oracle_stop);
   chunker.reset();
 
   // Lockstep: every environment gets an observation each step; finished ones keep their last frame.
@@ -84,8 +84,8 @@ void run_batch(policy::Policy& policy, const std::string& task, const RolloutOpt
     for (int64_t b = 0; b < n; ++b) {
       if (finished[b]) continue;
       auto& r = res[b];
-      // The gate stops the episode before this step's action; the step budget after it (the chunker marks the
-      // step that reaches t_max, whose action is still executed).
+      // The gate stops the episode before this step's action (never under the oracle stop: the chunker is told);
+      // the step budget after it (the chunker marks the step that reaches t_max, whose action is still executed).
       if (step.reason[b] == policy::StopReason::kGate) {
         r.end_reason = EndReason::kGate;
         finished[b] = true;
@@ -113,7 +113,10 @@ void run_batch(policy::Policy& policy, const std::string& task, const RolloutOpt
     bar.update(0, fmt::format("{} step {}/{}", task, chunker.steps(), horizon));
   }
   for (int64_t b = 0; b < n; ++b) {
-    res[b].gate_trace = chunker.gate_trace(b);
+    // q while the episode ran: the lockstep batch keeps stepping an ended environment on its last frame.
+    const auto& trace = chunker.gate_trace(b);
+    res[b].gate_trace.assign(trace.begin(),
+                             trace.begin() + std::min<int64_t>(static_cast<int64_t>(trace.size()), res[b].steps + 1));
     if (videos[b]) videos[b]->close();
     if (frames) frames->push_back(torch::stack(kept[b]));
     out.push_back(std::move(res[b]));

@@ -15,11 +15,13 @@ std::string to_string(StopReason reason) {
   return "unknown";
 }
 
-ActionChunker::ActionChunker(Policy& policy, int64_t num_envs, int64_t max_steps, int64_t replan_every)
+ActionChunker::ActionChunker(Policy& policy, int64_t num_envs, int64_t max_steps, int64_t replan_every,
+                             bool gate_stops)
     : policy_(policy),
       num_envs_(num_envs),
       max_steps_(max_steps > 0 ? max_steps : policy.config().max_steps),
-      replan_every_(replan_every > 0 ? replan_every : policy.config().replan_every) {
+      replan_every_(replan_every > 0 ? replan_every : policy.config().replan_every),
+      gate_stops_(gate_stops) {
   if (num_envs_ < 1) throw Error("ActionChunker: num_envs must be at least 1");
   if (replan_every_ > policy_.horizon())
     throw Error("ActionChunker: replan_every = " + std::to_string(replan_every_) + " exceeds the chunk length H_a = " +
@@ -67,7 +69,7 @@ ChunkStep ActionChunker::step(const std::vector<PolicyObservation>& observations
   for (int64_t b = 0; b < num_envs_; ++b) {
     traces_[b].push_back(q[b]);
     if (reasons_[b] != StopReason::kRunning) continue;
-    if (out.replanned && q[b] >= policy_.config().tau) reasons_[b] = StopReason::kGate;
+    if (gate_stops_ && out.replanned && q[b] >= policy_.config().tau) reasons_[b] = StopReason::kGate;
     else if (t_ >= max_steps_) reasons_[b] = StopReason::kMaxSteps;
   }
   out.reason = reasons_;

@@ -68,6 +68,21 @@ TEST(Rollout, GateStopsTheEpisode) {
   }
 }
 
+TEST(Rollout, OracleStopLeavesTheStoppingToTheEnvironment) {
+  // The same open gate does not stop an episode under the oracle; its q is still recorded.
+  auto policy = tiny_policy("bowl_plate", 50.0);
+  mvam::eval::RolloutOptions o;
+  o.episodes = 2;
+  o.max_steps = 10;
+  o.oracle_stop = true;
+  for (const auto& e : mvam::eval::run_rollouts(policy, "bowl_plate", o)) {
+    EXPECT_NE(e.end_reason, mvam::eval::EndReason::kGate);
+    EXPECT_EQ(e.steps, 10);  // a random policy does not finish the task: t_max
+    ASSERT_FALSE(e.gate_trace.empty());
+    EXPECT_GT(e.gate_trace.front(), 0.99);
+  }
+}
+
 TEST(Pipeline, PlanRejectsUnknownNames) {
   Config c = Config::load_preset("tiny");
   c.set("demo.tasks=[\"bowl_x9\"]");

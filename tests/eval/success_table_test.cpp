@@ -96,7 +96,7 @@ TEST(SuccessTable, LayoutOverridesAndDetail) {
 }
 
 // Wilson score intervals at 95 %: Newcombe (1998), Stat. Med. 17, Table II, method 3 (81/263, 15/148, 0/20, 1/29);
-// 0/10 and 50/50 are the well-known 0.2775 and 0.9287 bounds.
+// 0/10 and 50/50 are the well-known 0.2775 and 0.9286(5) bounds.
 TEST(SuccessTable, WilsonIntervalMatchesNewcombe) {
   auto expect = [](int64_t k, int64_t n, double lo, double hi) {
     const auto [l, h] = wilson_interval(k, n);
@@ -109,7 +109,7 @@ TEST(SuccessTable, WilsonIntervalMatchesNewcombe) {
   expect(1, 29, 0.0061, 0.1718);
   expect(0, 10, 0.0, 0.2775);
   const auto [l, h] = wilson_interval(50, 50);
-  EXPECT_NEAR(l, 0.9287, 5e-5);
+  EXPECT_NEAR(l, 0.9286, 1e-4);  // 0.92865
   EXPECT_DOUBLE_EQ(h, 1.0);
   EXPECT_THROW(wilson_interval(3, 2), Error);
   EXPECT_THROW(wilson_interval(-1, 2), Error);

@@ -76,7 +76,8 @@ void add_eval_command(CLI::App& app) {
       ->capture_default_str()
       ->check(CLI::Range(int64_t{0}, int64_t{1} << 62));
   cmd->add_flag("--oracle-stop", a->oracle_stop,
-                "end each episode as soon as its last subgoal counts (the base skill, without the stopping decision)");
+                "the environment alone ends each episode, as soon as its last subgoal counts; the Cue Gate does not stop it "
+                "(the base skill, without the stopping decision)");
   cmd->add_flag("--shuffled-memory", a->shuffled_memory,
                 "shuffled-memory control: permute the history before compression (memory checkpoints only)");
   cmd->add_option("--num-envs", a->num_envs, "environments stepped in lockstep")

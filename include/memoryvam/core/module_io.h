@@ -15,7 +15,8 @@ namespace mvam::core {
 std::map<std::string, at::Tensor> module_state(const torch::nn::Module& module);
 
 /// Copies `state` into the module. Every parameter and buffer must be present with the same shape; keys the
-/// module does not have are an error too. Values are converted to the module's dtype. `origin` names the source.
+/// module does not have are an error too. Each value must have the module's dtype, except that float16 / bfloat16
+/// values load into float32 weights (compact checkpoints); another dtype is an mvam::Error. `origin` names the source.
 void load_module_state(torch::nn::Module& module, const std::map<std::string, at::Tensor>& state,
                        const std::string& origin);
 

@@ -8,8 +8,8 @@
 //
 // Episode i starts from seed seed_base + i (eval.seed_base, default 1 000 000; collection derives its seeds by
 // hashing, see eval/demonstrations.h). An episode ends when the Cue Gate fires (q ≥ τ), at the task horizon t_max, or when the
-// environment fails it (overshoot, wrong choice), or with oracle_stop as soon as the last subgoal counts; its success
-// is the environment's verdict at that moment.
+// environment fails it (overshoot, wrong choice); with oracle_stop the environment alone ends it, as soon as the
+// last subgoal counts. Its success is the environment's verdict at that moment.
 // Each environment's memory is kept apart by the policy (Policy::reset(B)). Environments render at the policy's
 // image size.
 #include <cstdint>
@@ -33,8 +33,8 @@ struct RolloutOptions {
   int64_t num_envs = 0;
   /// Step limit; 0 = the task's horizon.
   int64_t max_steps = 0;
-  /// Oracle stop: the environment ends an episode as soon as its last subgoal counts (measures the base skill
-  /// without the Cue Gate's stopping decision; a gate firing earlier still ends the episode).
+  /// Oracle stop: the environment ends an episode as soon as its last subgoal counts, and the Cue Gate's q is
+  /// recorded but never stops it (the base skill, without the stopping decision).
   bool oracle_stop = false;
   /// Labels written into every EpisodeResult.
   std::string variant = "full", backbone = "unet";

@@ -54,7 +54,8 @@ struct EpisodeResult {
   /// Control steps executed.
   int64_t steps = 0;
   EndReason end_reason = EndReason::kTMax;
-  /// Cue Gate probability q per control step (may be empty when the variant has no gate).
+  /// Cue Gate probability q per control step while the episode ran, at most steps + 1 values (may be empty when
+  /// the variant has no gate).
   std::vector<double> gate_trace;
   /// True completion step t* from the environment (first step the last subgoal counted), or -1 if never.
   int64_t completion_step = -1;

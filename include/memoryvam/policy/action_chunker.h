@@ -40,7 +40,9 @@ struct ChunkStep {
 class ActionChunker {
  public:
   /// `max_steps` ≤ 0 takes policy.config().max_steps; `replan_every` ≤ 0 takes policy.config().replan_every.
-  ActionChunker(Policy& policy, int64_t num_envs = 1, int64_t max_steps = 0, int64_t replan_every = 0);
+  /// With `gate_stops` false the Cue Gate's q is recorded but never ends an episode (an oracle decides instead).
+  ActionChunker(Policy& policy, int64_t num_envs = 1, int64_t max_steps = 0, int64_t replan_every = 0,
+                bool gate_stops = true);
 
   /// New episodes for every environment (resets the policy to num_envs).
   void reset();
@@ -59,6 +61,7 @@ class ActionChunker {
  private:
   Policy& policy_;
   int64_t num_envs_, max_steps_, replan_every_;
+  bool gate_stops_ = true;
   int64_t t_ = 0, since_plan_ = 0;
   at::Tensor chunk_;       // [B, H_a, 7]
   at::Tensor completion_;  // [B]
