@@ -14,7 +14,6 @@
 
 #include "memoryvam/core/atomic_file.h"
 #include "memoryvam/core/error.h"
-#include "memoryvam/core/safetensors.h"
 #include "memoryvam/core/seed.h"
 #include "memoryvam/core/system_info.h"
 #include "memoryvam/data/embedding_cache.h"
@@ -130,16 +129,6 @@ std::string stage2_dir(const std::string& out, const std::string& backbone, cons
   return fmt::format("{}/stage2_{}_{}", out, backbone, variant == kShuffled ? "full" : variant);
 }
 
-// A copy of a Stage 2 checkpoint whose config turns on the shuffled-history control (recap.shuffle_history).
-std::string shuffled_checkpoint(const std::string& checkpoint, const std::string& out_path) {
-  core::TensorFile f = core::read_safetensors(checkpoint);
-  core::Config c = core::Config::from_string(f.metadata.at("config"), checkpoint);
-  c.set("recap.shuffle_history=true", /*allow_new=*/true);
-  f.metadata["config"] = c.to_toml();
-  core::write_safetensors(out_path, f);
-  return out_path;
-}
-
 // Frames [T, H, W, 3] padded with the last frame up to `length` (the robot is idle once its episode ended).
 at::Tensor pad_frames(const at::Tensor& frames, int64_t length) {
   if (frames.size(0) >= length) return frames;
@@ -176,9 +165,10 @@ void evaluate_setting(const EvalContext& ctx, const std::string& b, const std::s
   const std::string& out = ctx.out;
   const std::string dir = fmt::format("{}/eval/{}_{}", out, b, v);
   core::make_dirs(dir);
-  std::string ckpt = *train::latest_checkpoint(stage2_dir(out, b, v));
-  if (v == kShuffled) ckpt = shuffled_checkpoint(ckpt, dir + "/policy_shuffled.safetensors");
-  policy::Policy pol = policy::Policy::load(ckpt);
+  // The shuffled-history control is the full model's weights with recap.shuffle_history turned on at load.
+  policy::Policy pol = policy::Policy::load(*train::latest_checkpoint(stage2_dir(out, b, v)),
+                                            v == kShuffled ? std::vector<std::string>{"recap.shuffle_history=true"}
+                                                           : std::vector<std::string>{});
   for (const auto& task : plan.tasks) {
     const std::string path = fmt::format("{}/{}.json", dir, task);
     if (fs::exists(path)) continue;

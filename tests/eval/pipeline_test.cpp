@@ -6,14 +6,17 @@
 
 #include <torch/torch.h>
 
+#include "memoryvam/core/checkpoint.h"
 #include "memoryvam/core/config.h"
 #include "memoryvam/core/error.h"
+#include "memoryvam/core/safetensors.h"
 #include "memoryvam/eval/pipeline.h"
 #include "memoryvam/eval/report.h"
 #include "memoryvam/eval/rollout.h"
 #include "memoryvam/eval/table.h"
 #include "memoryvam/policy/policy.h"
 #include "memoryvam/sim/task.h"
+#include "memoryvam/train/stage1.h"
 #include "memoryvam/train/trainer.h"
 #include "support/fixture.h"
 
@@ -153,6 +156,34 @@ TEST(Pipeline, ReproduceRunsEveryVariantAndSharesTheMemorylessPhase) {
   EXPECT_EQ(replay.rows[1][0].display, "full, 2x slower");
   EXPECT_DOUBLE_EQ(*replay.rows[0][1].value, 2.0);  // both held-out demos completed: t* known
   EXPECT_DOUBLE_EQ(*replay.rows[1][2].value, 2.0 * *replay.rows[0][2].value);  // t* doubles
+}
+
+TEST(Pipeline, EqualComputeGivesTheMemorylessVariantItsOwnLongerStage1) {
+  mvam::test::TempDir dir;
+  const Config cfg = Config::load_preset("tiny");
+  auto plan = mvam::eval::PipelinePlan::from(cfg, "reproduce");
+  plan.out_dir = dir.path();
+  plan.backbones = {"unet"};
+  plan.variants = {"none", "full"};
+  plan.recon_ablation = plan.shuffled_control = false;
+  plan.equal_compute = true;
+  mvam::eval::run_pipeline(cfg, plan);
+  Config with_overrides = cfg;
+  for (const auto& o : plan.overrides) with_overrides.set(o);
+  const auto s1 = mvam::train::Stage1Options::from(with_overrides);
+  // The none variant's memoryless run continued the shared phase to memoryless + memory steps ...
+  const auto own = mvam::train::latest_checkpoint(dir.path() + "/stage1_unet_none/memoryless");
+  ASSERT_TRUE(own.has_value());
+  EXPECT_EQ(mvam::core::read_checkpoint_info(*own).step, s1.memoryless_steps + s1.max_steps);
+  // ... and its Stage 2 started from it: the frozen backbone is that run's, not the shared phase's.
+  const auto s2 = mvam::core::read_safetensors(*mvam::train::latest_checkpoint(dir.path() + "/stage2_unet_none"));
+  const auto longer = mvam::core::read_safetensors(*own);
+  const auto shared = mvam::core::read_safetensors(
+      *mvam::train::latest_checkpoint(dir.path() + "/stage1_unet/memoryless"));
+  const std::string key = "model/backbone.conv_in.weight";
+  ASSERT_TRUE(s2.tensors.count(key) && longer.tensors.count(key));
+  EXPECT_TRUE(torch::equal(s2.tensors.at(key), longer.tensors.at(key)));
+  EXPECT_FALSE(torch::equal(s2.tensors.at(key), shared.tensors.at(key)));
 }
 
 TEST(Pipeline, EvaluatesEachBackboneBeforeTrainingTheNext) {
