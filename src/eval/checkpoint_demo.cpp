@@ -44,15 +44,15 @@ CheckpointDemoPlan CheckpointDemoPlan::from(const core::Config& cfg) {
 
 namespace {
 
+// A policy as the demo evaluates it (each checkpoint loaded once, reused for the base skill).
 struct Setting {
-  std::string label, checkpoint;
-  bool shuffled = false;
+  std::string label;
+  policy::Policy policy;
 };
 
-std::vector<EpisodeResult> evaluate(const Setting& s, const std::vector<std::string>& tasks,
-                                    const CheckpointDemoPlan& plan, bool oracle_stop, const std::string& label) {
-  policy::Policy pol = policy::Policy::load(
-      s.checkpoint, s.shuffled ? std::vector<std::string>{"recap.shuffle_history=true"} : std::vector<std::string>{});
+std::vector<EpisodeResult> evaluate(Setting& s, const std::vector<std::string>& tasks, const CheckpointDemoPlan& plan,
+                                    bool oracle_stop, const std::string& label) {
+  policy::Policy& pol = s.policy;
   std::vector<EpisodeResult> out;
   for (const auto& task : tasks) {
     RolloutOptions ro;
@@ -127,13 +127,14 @@ std::string gate_plot(const std::vector<EpisodeResult>& full, double tau, const 
 CheckpointDemoResult run_checkpoint_demo(const CheckpointDemoPlan& plan) {
   const auto start = std::chrono::steady_clock::now();
   core::make_dirs(plan.out_dir);
-  const std::vector<Setting> settings{{"none", plan.none_checkpoint, false},
-                                      {"full", plan.full_checkpoint, false},
-                                      {"full_shuffled", plan.full_checkpoint, true}};
+  std::vector<Setting> settings;
+  settings.push_back({"none", policy::Policy::load(plan.none_checkpoint)});
+  settings.push_back({"full", policy::Policy::load(plan.full_checkpoint)});
+  settings.push_back({"full_shuffled", policy::Policy::load(plan.full_checkpoint, {"recap.shuffle_history=true"})});
   // The memory tasks, every setting from the same seeds.
   std::vector<EpisodeResult> all, full;
   std::vector<std::string> labels;
-  for (const auto& s : settings) {
+  for (auto& s : settings) {
     spdlog::info("demo: {} on {} ({} episodes per task)", s.label, fmt::join(plan.tasks, ", "), plan.episodes);
     auto eps = evaluate(s, plan.tasks, plan, /*oracle_stop=*/false, s.label);
     write_episodes_json(plan.out_dir + "/episodes_" + s.label + ".json", eps);
@@ -151,8 +152,9 @@ CheckpointDemoResult run_checkpoint_demo(const CheckpointDemoPlan& plan) {
   // The base skill: the environment stops each episode when its last subgoal counts.
   if (!plan.base_task.empty()) {
     std::vector<EpisodeResult> base;
-    for (const auto& s : {settings[0], settings[1]}) {
-      auto eps = evaluate(s, {plan.base_task}, plan, /*oracle_stop=*/true, s.label + " (oracle stop)");
+    for (size_t i : {0, 1}) {
+      auto eps = evaluate(settings[i], {plan.base_task}, plan, /*oracle_stop=*/true,
+                          settings[i].label + " (oracle stop)");
       base.insert(base.end(), eps.begin(), eps.end());
     }
     write_episodes_json(plan.out_dir + "/episodes_base_skill.json", base);
@@ -161,8 +163,7 @@ CheckpointDemoResult run_checkpoint_demo(const CheckpointDemoPlan& plan) {
     write_table(t, plan.out_dir, "base_skill");
     summary += "\n" + to_markdown(t);
   }
-  const double tau = policy::Policy::load(plan.full_checkpoint).config().tau;
-  const std::string plot = gate_plot(full, tau, plan.out_dir);
+  const std::string plot = gate_plot(full, settings[1].policy.config().tau, plan.out_dir);
   // report.md: the tables, the plot, the videos and where the checkpoints came from.
   std::string md = "# memoryvam demo: trained checkpoints\n\nCheckpoints: `" + plan.full_checkpoint + "`, `" +
                    plan.none_checkpoint + "` (how they were made: the README.md beside them).\n\n" + summary;
