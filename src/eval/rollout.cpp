@@ -13,6 +13,7 @@
 #include "memoryvam/policy/action_chunker.h"
 #include "memoryvam/sim/env.h"
 #include "memoryvam/sim/video_writer.h"
+#include "memoryvam/train/gate_refine.h"
 
 namespace mvam::eval {
 
@@ -39,12 +40,13 @@ EndReason env_end_reason(const std::string& reason) {
 
 // One batch of lockstep episodes: seeds [first, first + n).
 void run_batch(policy::Policy& policy, const std::string& task, const RolloutOptions& o, int64_t first, int64_t n,
-               std::vector<EpisodeResult>& out, std::vector<at::Tensor>* frames, core::Progress& bar) {
+               std::vector<EpisodeResult>& out, std::vector<at::Tensor>* frames, train::GateRollouts* gate,
+               core::Progress& bar) {
   sim::EnvOptions env_opts;
   env_opts.resolution = static_cast<int>(policy.processor().options().image_height());
   env_opts.render_eye_in_hand = false;
   // The policy decides when to stop (Cue Gate); the env only ends an episode on failure or at t_max, unless the
-  // oracle ends it the moment its last subgoal counts.
+  // oracle ends it the moment its last subgoal counts. Gate-refinement rollouts have neither stop.
   env_opts.success_hold_steps = o.oracle_stop ? 0 : -1;
   env_opts.max_steps = static_cast<int>(o.max_steps);
   std::vector<sim::Env> envs;
@@ -73,7 +75,13 @@ void run_batch(policy::Policy& policy, const std::string& task, const RolloutOpt
   }
   const int64_t horizon = envs[0].max_steps();
   const std::vector<std::string> instructions(n, envs[0].task().instruction);
-  policy::ActionChunker chunker(policy, n, horizon, /*replan_every=*/0, /*gate_stops=*/!o.oracle_stop);
+  policy::ActionChunker chunker(policy, n, horizon, /*replan_every=*/0, /*gate_stops=*/o.gate_stops && !o.oracle_stop);
+  std::vector<int64_t> gate_episode(n);
+  if (gate)
+    for (int64_t b = 0; b < n; ++b) {
+      gate_episode[b] = static_cast<int64_t>(gate->episodes.size());
+      gate->episodes.push_back({task, res[b].seed, false});
+    }
   chunker.reset();
 
   // Lockstep: every environment gets an observation each step; finished ones keep their last frame.
@@ -81,6 +89,10 @@ void run_batch(policy::Policy& policy, const std::string& task, const RolloutOpt
   while (std::find(finished.begin(), finished.end(), false) != finished.end()) {
     for (int64_t b = 0; b < n; ++b) pobs[b] = to_policy_observation(obs[b]);
     const policy::ChunkStep step = chunker.step(pobs, instructions);
+    // What the gate read at this replan and whether the task was complete in the frame it read.
+    if (gate && step.replanned)
+      for (int64_t b = 0; b < n; ++b)
+        if (!finished[b]) gate->add(step.gate_inputs, b, res[b].success, gate_episode[b]);
     for (int64_t b = 0; b < n; ++b) {
       if (finished[b]) continue;
       auto& r = res[b];
@@ -119,6 +131,7 @@ void run_batch(policy::Policy& policy, const std::string& task, const RolloutOpt
                              trace.begin() + std::min<int64_t>(static_cast<int64_t>(trace.size()), res[b].steps + 1));
     if (videos[b]) videos[b]->close();
     if (frames) frames->push_back(torch::stack(kept[b]));
+    if (gate) gate->episodes[gate_episode[b]].success_at_end = res[b].success;
     out.push_back(std::move(res[b]));
   }
   bar.update(n);
@@ -127,13 +140,13 @@ void run_batch(policy::Policy& policy, const std::string& task, const RolloutOpt
 }  // namespace
 
 std::vector<EpisodeResult> run_rollouts(policy::Policy& policy, const std::string& task, const RolloutOptions& o,
-                                        std::vector<at::Tensor>* frames) {
+                                        std::vector<at::Tensor>* frames, train::GateRollouts* gate) {
   if (o.episodes <= 0) throw Error("run_rollouts: episodes must be positive, got " + std::to_string(o.episodes));
   const int64_t per_batch = o.num_envs > 0 ? std::min(o.num_envs, o.episodes) : o.episodes;
   std::vector<EpisodeResult> out;
   core::Progress bar(fmt::format("eval {} {}/{}", task, o.backbone, o.variant), o.episodes, "ep");
   for (int64_t first = 0; first < o.episodes; first += per_batch)
-    run_batch(policy, task, o, first, std::min(per_batch, o.episodes - first), out, frames, bar);
+    run_batch(policy, task, o, first, std::min(per_batch, o.episodes - first), out, frames, gate, bar);
   bar.finish();
   return out;
 }

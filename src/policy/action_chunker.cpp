@@ -56,6 +56,7 @@ ChunkStep ActionChunker::step(const std::vector<PolicyObservation>& observations
     completion_ = plan.completion;
     since_plan_ = 0;
     out.replanned = true;
+    out.gate_inputs = plan.gate_inputs;
     out.timing = plan.timing;
   } else {
     out.timing = policy_.observe_batch(observations, instructions);

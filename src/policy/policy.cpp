@@ -246,6 +246,7 @@ BatchPolicyOutput Policy::infer_batch(const std::vector<PolicyObservation>& obse
   t0 = Clock::now();
   out.completion = model_->has_memory() ? model_->gate(features, batch).prob.to(torch::kFloat)
                                         : torch::zeros({B}, torch::kFloat);
+  if (model_->has_memory()) out.gate_inputs = {features.pooled, batch.memory.tokens, batch.memory.mask, batch.text.pooled};
   out.timing.gate_ms += ms_since(t0);
 
   t0 = Clock::now();

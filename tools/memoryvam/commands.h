@@ -36,6 +36,8 @@ void add_tasks_command(CLI::App& app);
 void add_bench_memory_command(CLI::App& app);
 /// `train autoencoder|stage1|stage2`.
 void add_train_command(CLI::App& app);
+/// `train gate` (after add_train_command: it hangs under `train`).
+void add_train_gate_command(CLI::App& app);
 void add_embed_command(CLI::App& app);
 void add_export_command(CLI::App& app);
 

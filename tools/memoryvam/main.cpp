@@ -20,6 +20,7 @@ int main(int argc, char** argv) {
   mvam::cli::add_eval_video_command(app);
   mvam::cli::add_eval_gate_command(app);
   mvam::cli::add_train_command(app);
+  mvam::cli::add_train_gate_command(app);
   mvam::cli::add_embed_command(app);
   mvam::cli::add_export_command(app);
   mvam::cli::add_bench_policy_command(app);

@@ -22,6 +22,9 @@
 namespace mvam::sim {
 struct Observation;
 }
+namespace mvam::train {
+struct GateRollouts;
+}
 
 namespace mvam::eval {
 
@@ -36,6 +39,9 @@ struct RolloutOptions {
   /// Oracle stop: the environment ends an episode as soon as its last subgoal counts, and the Cue Gate's q is
   /// recorded but never stops it (the base skill, without the stopping decision).
   bool oracle_stop = false;
+  /// false: the Cue Gate's q is recorded but never ends an episode, and the environment does not end it at
+  /// completion either (rollouts for refining the gate, train/gate_refine.h: they run to t_max or failure).
+  bool gate_stops = true;
   /// Labels written into every EpisodeResult.
   std::string variant = "full", backbone = "unet";
   /// Write the agent-view video (MP4) of the first `videos` episodes here ("" = none).
@@ -49,7 +55,13 @@ policy::PolicyObservation to_policy_observation(const sim::Observation& obs);
 
 /// Runs `options.episodes` closed-loop episodes of `task` and returns one result per episode, in seed order.
 /// When `frames` is given it receives each episode's agent-view frames [T + 1, H, W, 3] uint8 (for the stop ratio).
+/// When `gate` is given it receives, at every replan of a running episode, the Cue Gate's inputs and whether the
+/// task was complete at that moment, plus one GateEpisode per episode (the policy must have memory).
 std::vector<EpisodeResult> run_rollouts(policy::Policy& policy, const std::string& task, const RolloutOptions& options,
-                                        std::vector<at::Tensor>* frames = nullptr);
+                                        std::vector<at::Tensor>* frames = nullptr, train::GateRollouts* gate = nullptr);
+
+/// Seeds of the gate-refinement rollouts start here: above every evaluation seed (< 2^62), below every collection
+/// seed (bit 63 set), so the three sets are disjoint by construction.
+inline constexpr int64_t kGateRolloutSeedBase = int64_t{1} << 62;
 
 }  // namespace mvam::eval

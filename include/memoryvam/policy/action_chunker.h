@@ -34,6 +34,8 @@ struct ChunkStep {
   std::vector<StopReason> reason;
   /// Whether this step ran the full policy (a new chunk) or only observed.
   bool replanned = false;
+  /// The Cue Gate's inputs of the replan (defined only when replanned and the variant has memory).
+  GateInputs gate_inputs;
   StageTiming timing;
 };
 

@@ -42,12 +42,25 @@ struct PolicyOutput {
   StageTiming timing;
 };
 
+/// What the Cue Gate read in one call, so that the gate can be refined on closed-loop rollouts
+/// (train/gate_refine.h). Undefined tensors when the variant has no memory.
+struct GateInputs {
+  /// vis [B, d_vis] pooled backbone features.
+  at::Tensor vis;
+  /// memory [B, K, d] G and memory_mask [B, K] bool (true = valid token).
+  at::Tensor memory, memory_mask;
+  /// lang [B, d_lang] pooled instruction encoding.
+  at::Tensor lang;
+};
+
 /// B environments' results.
 struct BatchPolicyOutput {
   /// actions [B, H_a, 7] float, un-normalised.
   at::Tensor actions;
   /// completion [B] float (q per environment).
   at::Tensor completion;
+  /// The gate's inputs of this call (inference tensors: clone them outside InferenceMode to train on them).
+  GateInputs gate_inputs;
   StageTiming timing;
 };
 
