@@ -8,21 +8,19 @@
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/module_io.h"
 #include "memoryvam/core/seed.h"
+#include "memoryvam/train/loop_options.h"
 #include "memoryvam/train/training_data.h"
 
 namespace mvam::train {
 
 AutoencoderTrainOptions AutoencoderTrainOptions::from(const core::Config& cfg) {
   AutoencoderTrainOptions o;
-  o.batch_size = cfg.get_or<int64_t>("train.ae_batch_size", o.batch_size);
-  o.max_steps = cfg.get_or<int64_t>("train.ae_max_steps", o.max_steps);
+  read_loop_options(cfg, "train.ae_", o);
   o.frame_every = cfg.get_or<int64_t>("train.ae_frame_every", o.frame_every);
   o.max_demos_per_file = cfg.get_or<int64_t>("train.ae_max_demos_per_file", o.max_demos_per_file);
-  o.checkpoint_every = cfg.get_or<int64_t>("train.ae_checkpoint_every", o.checkpoint_every);
   o.optimizer.lr(cfg.get_or<double>("train.ae_lr", 1e-3)).weight_decay(0.0);
   o.optimizer.validate();
-  if (o.batch_size < 1 || o.max_steps < 0 || o.frame_every < 1)
-    throw Error("train.ae_batch_size and train.ae_frame_every must be >= 1, train.ae_max_steps >= 0");
+  if (o.frame_every < 1) throw Error("train.ae_frame_every must be >= 1");
   return o;
 }
 

@@ -14,6 +14,7 @@
 #include "memoryvam/core/seed.h"
 #include "memoryvam/memory/history_cache.h"
 #include "memoryvam/train/flop_count.h"
+#include "memoryvam/train/loop_options.h"
 
 namespace mvam::train {
 
@@ -21,11 +22,8 @@ namespace fs = std::filesystem;
 
 Stage1Options Stage1Options::from(const core::Config& cfg) {
   Stage1Options o;
-  o.batch_size = cfg.get_or<int64_t>("stage1.batch_size", o.batch_size);
-  o.max_steps = cfg.get_or<int64_t>("stage1.max_steps", o.max_steps);
+  read_loop_options(cfg, "stage1.", o);
   o.memoryless_steps = cfg.get_or<int64_t>("stage1.memoryless_steps", o.memoryless_steps);
-  o.checkpoint_every = cfg.get_or<int64_t>("stage1.checkpoint_every", o.checkpoint_every);
-  o.log_every = cfg.get_or<int64_t>("stage1.log_every", o.log_every);
   o.memory_lr_mult = cfg.get_or<double>("stage1.memory_lr_mult", o.memory_lr_mult);
   o.lambda_recon = cfg.get_or<double>("recon.lambda", o.lambda_recon);
   o.lambda_eos = cfg.get_or<double>("cue_gate.lambda", o.lambda_eos);
@@ -37,8 +35,7 @@ Stage1Options Stage1Options::from(const core::Config& cfg) {
 }
 
 void Stage1Options::validate() const {
-  if (batch_size < 1) throw Error("stage1.batch_size must be >= 1");
-  if (max_steps < 0 || memoryless_steps < 0) throw Error("stage1.max_steps and stage1.memoryless_steps must be >= 0");
+  if (memoryless_steps < 0) throw Error("stage1.memoryless_steps must be >= 0");
   if (memory_lr_mult <= 0) throw Error("stage1.memory_lr_mult must be > 0");
   if (lambda_recon < 0 || lambda_eos < 0) throw Error("recon.lambda and cue_gate.lambda must be >= 0");
   if (sigma_clip < 0) throw Error("history.sigma_clip must be >= 0");

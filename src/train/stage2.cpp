@@ -14,15 +14,13 @@
 #include "memoryvam/memory/history_cache.h"
 #include "memoryvam/policy/policy.h"
 #include "memoryvam/policy/processor.h"
+#include "memoryvam/train/loop_options.h"
 
 namespace mvam::train {
 
 Stage2Options Stage2Options::from(const core::Config& cfg) {
   Stage2Options o;
-  o.batch_size = cfg.get_or<int64_t>("stage2.batch_size", o.batch_size);
-  o.max_steps = cfg.get_or<int64_t>("stage2.max_steps", o.max_steps);
-  o.checkpoint_every = cfg.get_or<int64_t>("stage2.checkpoint_every", o.checkpoint_every);
-  o.log_every = cfg.get_or<int64_t>("stage2.log_every", o.log_every);
+  read_loop_options(cfg, "stage2.", o);
   o.lambda_eos = cfg.get_or<double>("cue_gate.lambda", o.lambda_eos);
   o.sigma_clip = cfg.get_or<double>("history.sigma_clip", o.sigma_clip);
   o.frame_stride = cfg.get_or<int64_t>("policy.frame_stride", o.frame_stride);
@@ -37,8 +35,6 @@ Stage2Options Stage2Options::from(const core::Config& cfg) {
 }
 
 void Stage2Options::validate() const {
-  if (batch_size < 1) throw Error("stage2.batch_size must be >= 1");
-  if (max_steps < 0) throw Error("stage2.max_steps must be >= 0");
   if (lambda_eos < 0) throw Error("cue_gate.lambda must be >= 0");
   if (sigma_clip < 0) throw Error("history.sigma_clip must be >= 0");
   if (frame_stride < 1) throw Error("policy.frame_stride must be >= 1");

@@ -26,7 +26,8 @@ struct AutoencoderTrainOptions {
   int64_t log_every = 20;
   int64_t calibration_frames = 512;
   OptimizerOptions optimizer;     ///< train.ae_lr, ... (lr 1e-3 by default, no weight decay)
-  /// Reads train.ae_batch_size, ae_max_steps, ae_frame_every, ae_max_demos_per_file, ae_lr, ae_checkpoint_every.
+  /// Reads train.ae_batch_size, ae_max_steps, ae_checkpoint_every, ae_log_every (train/loop_options.h),
+  /// ae_frame_every, ae_max_demos_per_file, ae_lr.
   static AutoencoderTrainOptions from(const core::Config& cfg);
 };
 
