@@ -139,7 +139,10 @@ RecapOutput RecapCompressorImpl::forward(const HistoryBatch& history_in) {
   check_shape(history.embeddings, {B, T, P, options.d_clip()}, "recap history embeddings");
   check_shape(history.mask, {B, T}, "recap history mask");
   check_shape(history.frame_index, {B, T}, "recap history frame_index");
-  if (options.shuffle_history()) history = shuffle_history(history);
+  // The shuffled control's permutation comes from its own generator, seeded by the history length, so the
+  // control gives the same G (and the same episodes) on every run rather than following the global RNG.
+  if (options.shuffle_history())
+    history = shuffle_history(history, at::detail::createCPUGenerator(0x5f3759dfULL + static_cast<uint64_t>(T)));
 
   // Media tokens; padded ones are zeroed (so even non-finite padding cannot leak) and masked out of the keys.
   const at::Tensor valid = history.mask.to(torch::kBool);

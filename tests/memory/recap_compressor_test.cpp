@@ -97,8 +97,11 @@ TEST(RecapCompressor, OrderSensitivityComesFromTemporalEncoding) {
   RecapCompressor shuffled(opts.shuffle_history(true));
   torch::NoGradGuard ng;
   for (size_t i = 0; i < recap->parameters().size(); ++i) shuffled->parameters()[i].copy_(recap->parameters()[i]);
+  const at::Tensor g = shuffled(batch).tokens;
+  EXPECT_GT(max_diff(g, recap(batch).tokens), 1e-3);
+  // Its permutation does not follow the global RNG: the same history gives the same G on every run.
   torch::manual_seed(5);
-  EXPECT_GT(max_diff(shuffled(batch).tokens, recap(batch).tokens), 1e-3);
+  EXPECT_TRUE(torch::equal(shuffled(batch).tokens, g));
 }
 
 TEST(RecapCompressor, LearnedTemporalEncoding) {
