@@ -110,7 +110,8 @@ std::string stage1_dir(const std::string& out, const std::string& backbone, bool
 }
 
 // The memoryless run that continues the shared memoryless phase for as many steps as the memory phase adds, so the
-// "none" variant's backbone gets the same Stage 1 compute as the memory variants' (PipelinePlan::equal_compute).
+// history-agnostic backbone of "none" and "pathway2" gets the same Stage 1 compute as the memory variants'
+// (PipelinePlan::equal_compute).
 std::string stage1_none_dir(const std::string& out, const std::string& backbone) {
   return fmt::format("{}/stage1_{}_none", out, backbone);
 }
@@ -545,8 +546,11 @@ PipelineResult run_pipeline(const core::Config& base_cfg, const PipelinePlan& pl
       const core::Config vc = variant_config(cfg, b, v);
       vc.write(fmt::format("{}/configs/{}_{}.toml", report_dir, b, v));
       phases.run(fmt::format("stage2/{}/{}", b, v), [&] {
+        // none and pathway2 start from the memoryless backbone (resolve_stage1_checkpoint), the longer one under
+        // equal_compute.
+        const bool history_agnostic = v == "none" || v == "pathway2";
         const std::string s1 = train::resolve_stage1_checkpoint(
-            v == "none" && none_own_stage1 ? stage1_none_dir(out, b) : stage1_dir(out, b, v == kNoRecon), vc);
+            history_agnostic && none_own_stage1 ? stage1_none_dir(out, b) : stage1_dir(out, b, v == kNoRecon), vc);
         train::run_stage2(vc, training_data(), s1, stage2_dir(out, b, v), {});
       });
     }

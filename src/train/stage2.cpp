@@ -181,7 +181,10 @@ std::string resolve_stage1_checkpoint(const std::string& path, const core::Confi
   namespace fs = std::filesystem;
   if (fs::is_regular_file(path)) return path;
   if (!fs::is_directory(path)) throw Error(path + ": no such Stage 1 checkpoint or run folder");
-  const bool memoryless = memory::MemoryConfig::from(cfg).variant == memory::MemoryVariant::kNone;
+  // The history-agnostic backbones (none; pathway2, whose memory reaches only the decoder: paper §4.5) start from
+  // the backbone Stage 1 trained without memory; pathway1 and full from the one trained with it.
+  const auto variant = memory::MemoryConfig::from(cfg).variant;
+  const bool memoryless = variant == memory::MemoryVariant::kNone || variant == memory::MemoryVariant::kPathway2;
   const std::string phase = (fs::path(path) / (memoryless ? "memoryless" : "memory")).string();
   auto ckpt = latest_checkpoint(phase);
   if (!ckpt) ckpt = latest_checkpoint(path);  // a folder that is itself a phase's run folder

@@ -280,6 +280,25 @@ TEST_F(TrainStages, Stage2FreezesTheBackboneAndServesAPolicy) {
   EXPECT_THROW(p.infer(obs, "juggle"), mvam::Error);
 }
 
+TEST(ResolveStage1Checkpoint, HistoryAgnosticBackbonesStartFromTheMemorylessRun) {
+  const auto dir = std::filesystem::temp_directory_path() / "mvam_resolve_stage1_test";
+  std::filesystem::remove_all(dir);
+  for (const char* phase : {"memoryless", "memory"}) {
+    std::filesystem::create_directories(dir / phase / "checkpoints");
+    std::ofstream(dir / phase / "checkpoints" / "step_00000004.safetensors") << "x";
+  }
+  const std::map<std::string, std::string> expected = {
+      {"none", "memoryless"}, {"pathway2", "memoryless"}, {"pathway1", "memory"}, {"full", "memory"}};
+  for (const auto& [variant, phase] : expected) {
+    core::Config c = core::Config::load_preset("tiny");
+    c.set("run.variant=\"" + variant + "\"");
+    EXPECT_EQ(resolve_stage1_checkpoint(dir.string(), c),
+              (dir / phase / "checkpoints" / "step_00000004.safetensors").string())
+        << variant;
+  }
+  std::filesystem::remove_all(dir);
+}
+
 TEST_F(TrainStages, Stage2NoneVariantTrainsWithoutMemory) {
   core::Config c = cfg();
   c.set("run.variant=\"none\"");

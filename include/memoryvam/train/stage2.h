@@ -91,8 +91,8 @@ class Stage2Task : public TrainTask {
 void set_normalizer(policy::PolicyModelImpl& model, const TrainingData& data);
 
 /// A Stage 1 checkpoint file is returned as is; a Stage 1 run folder gives its newest checkpoint of the phase the
-/// variant needs: <dir>/memoryless for run.variant = "none" (a baseline never trained with memory), else
-/// <dir>/memory. Throws mvam::Error when there is none.
+/// variant needs: <dir>/memoryless for the history-agnostic backbones, run.variant = "none" and "pathway2" (paper
+/// §4.5), else <dir>/memory. Throws mvam::Error when there is none.
 std::string resolve_stage1_checkpoint(const std::string& path, const core::Config& cfg);
 
 /// Builds the PolicyModel of `cfg`'s variant, warm-starts it from the Stage 1 checkpoint (autoencoder, backbone,
