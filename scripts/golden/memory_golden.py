@@ -213,7 +213,11 @@ def main():
     pmask = mask[:, :-1] & mask[:, 1:]
     pred = recon_forward(Wc, G, x_prev, gmask)
     per_pair = ((pred - delta) ** 2).sum(-1)
-    recon_loss = (per_pair * pmask.float()).sum() / pmask.float().sum().clamp_min(1.0)
+    # The paper's normalisation: 1/(M_b - 1) over each sample's valid pairs, then the mean over samples with one.
+    pairs = pmask.float().sum(1)
+    per_sample = (per_pair * pmask.float()).sum(1) / pairs.clamp_min(1.0)
+    has = (pairs > 0).float()
+    recon_loss = (per_sample * has).sum() / has.sum().clamp_min(1.0)
 
     # Gate: labels from (step, length) with w_eos, weighted BCE.
     vis, lang = torch.randn(B, c["d_vis"]), torch.randn(B, c["d_lang"])

@@ -7,7 +7,7 @@
 
 namespace mvam::memory {
 
-ReconTargets recon_targets(const at::Tensor& x_in, const at::Tensor& mask) {
+ReconTargets recon_targets(const at::Tensor& x_in, const at::Tensor& mask, const at::Tensor& frame_index) {
   // Frames with several tokens are reconstructed through their mean token.
   const at::Tensor x = x_in.dim() == 4 ? x_in.mean(2) : x_in;
   check_dim(x, 3, "recon x");
@@ -21,6 +21,22 @@ ReconTargets recon_targets(const at::Tensor& x_in, const at::Tensor& mask) {
   t.x_prev = xz.narrow(1, 0, M - 1);
   t.delta = xz.narrow(1, 1, M - 1) - t.x_prev;
   t.mask = m.narrow(1, 0, M - 1).logical_and(m.narrow(1, 1, M - 1));
+  if (frame_index.defined()) {
+    check_shape(frame_index, {B, M}, "recon frame_index");
+    // A history of consecutive frames (median step 1) whose pair jumps holds the truncation gap of
+    // keep_first_recent (frame 0, then frame n − t_max + 1): Δ across it is not a step of the episode, so it is
+    // skipped. Evenly subsampled histories (every step > 1) keep all their pairs.
+    const at::Tensor fi = frame_index.to(torch::kCPU, torch::kLong);
+    const at::Tensor step = fi.narrow(1, 1, M - 1) - fi.narrow(1, 0, M - 1);  // [B, M−1]
+    const at::Tensor pm = t.mask.to(torch::kCPU);
+    at::Tensor keep = torch::ones({B, M - 1}, torch::kBool);
+    for (int64_t b = 0; b < B; ++b) {
+      const at::Tensor valid_steps = step[b].masked_select(pm[b]);
+      if (valid_steps.numel() == 0 || valid_steps.median().item<int64_t>() != 1) continue;
+      keep[b] = step[b] <= 1;
+    }
+    t.mask = t.mask.logical_and(keep.to(t.mask.device()));
+  }
   return t;
 }
 
@@ -28,11 +44,14 @@ at::Tensor recon_loss(const at::Tensor& pred, const at::Tensor& delta, const at:
   check_dim(pred, 3, "recon prediction");
   check_shape(delta, {pred.size(0), pred.size(1), pred.size(2)}, "recon target delta");
   check_shape(mask, {pred.size(0), pred.size(1)}, "recon pair mask");
-  // Squared L2 per pair, averaged over the valid pairs only.
+  // The paper's normalisation: squared L2 per pair, 1/(M_b − 1) over each sample's valid pairs, then the mean over
+  // the samples that have one (a long history does not outweigh a short one).
   const at::Tensor m = mask.to(pred.dtype());
   const at::Tensor per_pair = (pred - delta).pow(2).sum(-1);  // [B, M−1]
-  const at::Tensor n = m.sum();
-  return (per_pair * m).sum() / n.clamp_min(1.0);
+  const at::Tensor pairs = m.sum(1);                          // [B]
+  const at::Tensor per_sample = (per_pair * m).sum(1) / pairs.clamp_min(1.0);
+  const at::Tensor has = (pairs > 0).to(pred.dtype());
+  return (per_sample * has).sum() / has.sum().clamp_min(1.0);
 }
 
 ReconDecoderImpl::ReconDecoderImpl(const ReconOptions& options_) : options(options_) { reset(); }

@@ -97,7 +97,7 @@ Stage1Loss stage1_loss(Stage1ModelImpl& model, const WindowBatch& batch, const b
   if (!mc.enabled()) return out;
   // L_recon: G must explain each step's change x_j - x_{j-1} of the (clean) history, in the units the recap reads.
   const at::Tensor x = model.recap->standardize(batch.history.embeddings);
-  memory::ReconTargets rt = memory::recon_targets(x, batch.history.mask);
+  memory::ReconTargets rt = memory::recon_targets(x, batch.history.mask, batch.history.frame_index);
   out.recon = memory::recon_loss(model.recon(G.tokens, rt.x_prev, G.mask), rt.delta, rt.mask);
   // L_eos: the Cue Gate on pooled features of one fixed-noise forward (detached by the gate) plus G and ℓ.
   at::Tensor pooled;

@@ -52,8 +52,8 @@ TEST(CompletionTiming, SummaryAndTable3b) {
   EXPECT_DOUBLE_EQ(s9.mean_abs_error, 1.0);
   std::vector<EpisodeResult> without{with_trace({0.2, 0.3}, 1)};
   const auto t = completion_timing_table({{"with L_recon", with}, {"without L_recon", without}});
-  // setting, completed, mean t*, then (|Δ|, Δ, fired %) at 0.5 and at 0.9.
-  ASSERT_EQ(t.columns.size(), 9u);
+  // setting, completed, mean t*, then (|Δ|, Δ, fired %) at 0.5 and at 0.9, then all episodes and early gate stops.
+  ASSERT_EQ(t.columns.size(), 11u);
   EXPECT_EQ(t.columns[3], "|Δ| @ q ≥ 0.5");
   EXPECT_EQ(t.title, kCompletionTimingTitle);
   EXPECT_DOUBLE_EQ(*t.rows[0][1].value, 2.0);
@@ -67,6 +67,14 @@ TEST(CompletionTiming, SummaryAndTable3b) {
   EXPECT_TRUE(t.rows[1][3].is_missing);
   EXPECT_TRUE(t.rows[1][4].is_missing);
   EXPECT_DOUBLE_EQ(*t.rows[1][5].value, 0.0);
+  EXPECT_DOUBLE_EQ(*t.rows[0][9].value, 3.0);
+  EXPECT_DOUBLE_EQ(*t.rows[0][10].value, 0.0);  // the uncompleted episode ended at t_max, not by the gate
+  // The gate ending an episode before its completion is counted there, though it has no |Δ|.
+  auto early = with;
+  early[2].end_reason = EndReason::kGate;
+  const auto t2 = completion_timing_table({{"early", early}});
+  EXPECT_NEAR(*t2.rows[0][10].value, 100.0 / 3.0, 1e-9);
+  EXPECT_DOUBLE_EQ(*t2.rows[0][1].value, 2.0);  // still two completed episodes
 }
 
 }  // namespace

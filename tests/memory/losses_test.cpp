@@ -27,6 +27,14 @@ TEST(ReconDecoder, ShapesAndTargets) {
   EXPECT_TRUE(torch::equal(t.mask, torch::tensor({true, true, false}).view({1, 3})));
   EXPECT_TRUE(torch::equal(t.x_prev.view({-1}), torch::tensor({0.f, 1.f, 3.f})));
   EXPECT_THROW(recon_targets(torch::zeros({1, 1, 2}), torch::ones({1, 1}, torch::kBool)), Error);
+  // keep_first_recent after truncation: frames 0, 7, 8, 9 — the pair (0, 7) is the gap and is skipped; an evenly
+  // subsampled history (0, 3, 6, 9) keeps every pair.
+  const auto x4 = torch::arange(4, torch::kFloat).view({1, 4, 1}).repeat({2, 1, 1});
+  const auto all = torch::ones({2, 4}, torch::kBool);
+  const auto fi = torch::tensor({0, 7, 8, 9, 0, 3, 6, 9}, torch::kLong).view({2, 4});
+  EXPECT_TRUE(torch::equal(recon_targets(x4, all, fi).mask,
+                           torch::tensor({false, true, true, true, true, true}).view({2, 3})));
+  EXPECT_TRUE(torch::equal(recon_targets(x4, all).mask, torch::ones({2, 3}, torch::kBool)));
 }
 
 TEST(ReconDecoder, LossOnHandComputedCase) {
@@ -34,8 +42,11 @@ TEST(ReconDecoder, LossOnHandComputedCase) {
   const auto pred = torch::tensor({1.f, 0.f, 0.f, 2.f, 5.f, 5.f, 1.f, 1.f}).view({2, 2, 2});
   const auto delta = torch::zeros({2, 2, 2});
   const auto mask = torch::tensor({true, true, false, true}).view({2, 2});
-  // ||·||² = 1, 4, (50 masked out), 2 → mean 7/3.
-  EXPECT_NEAR(recon_loss(pred, delta, mask).item<double>(), 7.0 / 3.0, 1e-6);
+  // ||·||² = 1, 4, (50 masked out), 2 → row 0: (1 + 4) / 2, row 1: 2 / 1; the paper's mean over samples is 2.25
+  // (pooling the pairs would give 7/3).
+  EXPECT_NEAR(recon_loss(pred, delta, mask).item<double>(), 2.25, 1e-6);
+  // A row without a valid pair does not count: row 1 masked out entirely leaves row 0's 2.5.
+  EXPECT_NEAR(recon_loss(pred, delta, torch::tensor({true, true, false, false}).view({2, 2})).item<double>(), 2.5, 1e-6);
   // No valid pair (all episodes have M ≤ 1): the loss is 0 and still differentiable.
   const auto p = torch::ones({2, 2, 2}, torch::requires_grad());
   const auto zero = recon_loss(p, delta, torch::zeros({2, 2}, torch::kBool));

@@ -463,7 +463,10 @@ TEST_F(TrainStages, Stage2TrainsEachMemoryVariantOfBothBackbones) {
       EXPECT_GT(frozen, 10);
       EXPECT_EQ(mem_tensors > 0, pathway1);
       EXPECT_EQ(moved_mem > 0, pathway1);
-      EXPECT_FALSE(torch::equal(before.at("model/recap.latents"), after.at("model/recap.latents")));
+      // pathway2 starts from the memoryless backbone (paper §4.5), so its Recap starts fresh in Stage 2.
+      if (variant == "pathway2") EXPECT_EQ(before.count("model/recap.latents"), 0u);
+      else EXPECT_FALSE(torch::equal(before.at("model/recap.latents"), after.at("model/recap.latents")));
+      EXPECT_EQ(after.count("model/recap.latents"), 1u);
       // The action decoder reads G exactly when Pathway 2 is on.
       policy::Policy p = policy::Policy::load(s.last_checkpoint);
       const bool pathway2 = variant != "pathway1";

@@ -35,11 +35,13 @@ struct ReconTargets {
 };
 
 /// Builds the pairs from x [B, M, D_clip] (or [B, M, P, D_clip], averaged over P) and mask [B, M] bool.
-/// Requires M ≥ 2.
-ReconTargets recon_targets(const at::Tensor& x, const at::Tensor& mask);
+/// With frame_index [B, M] (the history's frame numbers), a row of consecutive frames drops the pair that jumps:
+/// the truncation gap between frame 0 and the recent frames of keep_first_recent. Requires M ≥ 2.
+ReconTargets recon_targets(const at::Tensor& x, const at::Tensor& mask, const at::Tensor& frame_index = {});
 
-/// L_recon = mean over valid pairs of ||Δ̂ − Δ||² (squared L2 norm over D_clip). pred/delta [B, M−1, D_clip],
-/// mask [B, M−1] bool. With no valid pair (every episode has M ≤ 1) the loss is 0, still attached to `pred`.
+/// L_recon as the paper normalises it: per sample, 1/(M_b − 1) times the sum over its valid pairs of ||Δ̂ − Δ||²
+/// (squared L2 norm over D_clip), then the mean over the samples with at least one valid pair. pred/delta
+/// [B, M−1, D_clip], mask [B, M−1] bool. With no valid pair at all the loss is 0, still attached to `pred`.
 at::Tensor recon_loss(const at::Tensor& pred, const at::Tensor& delta, const at::Tensor& mask);
 
 class ReconDecoderImpl : public torch::nn::Cloneable<ReconDecoderImpl> {
