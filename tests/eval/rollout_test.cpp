@@ -2,7 +2,10 @@
 // replan of every running episode, and the recorded inputs give back the q the rollout traced.
 #include "memoryvam/eval/rollout.h"
 
+#include <algorithm>
 #include <filesystem>
+
+#include <fmt/format.h>
 
 #include <gtest/gtest.h>
 #include <torch/torch.h>
@@ -40,6 +43,39 @@ TEST(Rollouts, GateRecordingHoldsEveryReplanAndReproducesTheTracedQ) {
     // Replan j of an episode happened at step j·every, where the trace holds the q of that replan.
     EXPECT_NEAR(q, results[e].gate_trace.at(row_of_episode[e]++ * every), 1e-5);
   }
+}
+
+TEST(Rollouts, AnUnsaturatedGateStopsAtTheFirstReplanWhereQReachesTheOverriddenTau) {
+  const std::string path = std::string(MVAM_SOURCE_DIR) + "/models/membench/full.safetensors";
+  ASSERT_TRUE(std::filesystem::is_regular_file(path)) << path;
+  mvam::eval::RolloutOptions o;
+  o.episodes = 1;
+  // The gate's q over one whole episode when it never stops it (it rises each time the bowl is back on the plate).
+  mvam::policy::Policy watch = mvam::policy::Policy::load(path);
+  o.gate_stops = false;
+  const auto free_run = mvam::eval::run_rollouts(watch, "bowl_x3", o).at(0);
+  const int64_t every = watch.config().replan_every;
+  std::vector<double> at_replans;
+  for (size_t t = 0; t < free_run.gate_trace.size(); t += every) at_replans.push_back(free_run.gate_trace[t]);
+  // τ strictly between two q values of the run that are far from 0 and 1 (an unsaturated gate).
+  std::vector<double> mid;
+  for (double q : at_replans)
+    if (q > 0.02 && q < 0.98) mid.push_back(q);
+  std::sort(mid.begin(), mid.end());
+  mid.erase(std::unique(mid.begin(), mid.end()), mid.end());
+  ASSERT_GE(mid.size(), 2u) << "the gate never took an unsaturated value in this episode";
+  const double tau = 0.5 * (mid[0] + mid[1]);
+  int64_t expected_stop = -1;
+  for (size_t j = 0; j < at_replans.size() && expected_stop < 0; ++j)
+    if (at_replans[j] >= tau) expected_stop = static_cast<int64_t>(j) * every;
+  ASSERT_GE(expected_stop, 0);
+  // The same episode with the gate stopping at the overridden τ ends right there, before that step's action.
+  mvam::policy::Policy gated = mvam::policy::Policy::load(path, {fmt::format("cue_gate.tau={}", tau)});
+  EXPECT_DOUBLE_EQ(gated.config().tau, tau);
+  o.gate_stops = true;
+  const auto stopped = mvam::eval::run_rollouts(gated, "bowl_x3", o).at(0);
+  EXPECT_EQ(stopped.end_reason, mvam::eval::EndReason::kGate);
+  EXPECT_EQ(stopped.steps, expected_stop);
 }
 
 }  // namespace
