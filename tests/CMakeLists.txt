@@ -32,3 +32,14 @@ foreach(area IN LISTS MVAM_AREAS)
       WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
       TEST_FILTER "*Slow*" PROPERTIES LABELS "slow;${area}" TIMEOUT 1800)
 endforeach()
+
+# The command line itself (tests/cli/): runs the built `memoryvam` binary.
+if(TARGET memoryvam_cli)
+  add_executable(mvam_test_cli ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.cpp)
+  target_link_libraries(mvam_test_cli PRIVATE GTest::gtest GTest::gtest_main nlohmann_json::nlohmann_json)
+  target_compile_definitions(mvam_test_cli PRIVATE MVAM_CLI="$<TARGET_FILE:memoryvam_cli>"
+                                                   MVAM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  add_dependencies(mvam_test_cli memoryvam_cli)
+  gtest_discover_tests(mvam_test_cli DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
+      WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} PROPERTIES LABELS "unit;cli")
+endif()

@@ -1,6 +1,8 @@
 // memoryvam: the command-line front end. Each subcommand is registered from its own file (commands.h).
+#include <algorithm>
 #include <cstdio>
 #include <cstring>
+#include <string>
 
 #include <c10/util/Exception.h>
 
@@ -28,6 +30,17 @@ int main(int argc, char** argv) {
   mvam::cli::add_render_command(app);
   mvam::cli::add_tasks_command(app);
   mvam::cli::add_bench_memory_command(app);
+  // CLI11 reports a misspelt command only as "A subcommand is required": name it and list the real ones.
+  const auto commands = app.get_subcommands([](CLI::App* c) { return !c->get_name().empty(); });
+  const bool known = argc > 1 && std::any_of(commands.begin(), commands.end(),
+                                             [&](CLI::App* c) { return c->check_name(argv[1]); });
+  if (argc > 1 && argv[1][0] != '-' && !known) {
+    std::string names;
+    for (const CLI::App* c : commands) names += (names.empty() ? "" : ", ") + c->get_name();
+    std::fprintf(stderr, "memoryvam: error: unknown command '%s'; commands: %s (see `memoryvam --help`)\n", argv[1],
+                 names.c_str());
+    return 2;
+  }
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
