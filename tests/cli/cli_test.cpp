@@ -67,6 +67,23 @@ TEST(Cli, TrainGateRefusesAMemorylessCheckpoint) {
   EXPECT_FALSE(fs::exists(out));
 }
 
+TEST(Cli, BadNumbersAreRefusedBeforeAnythingRuns) {
+  const std::string out = scratch("numbers");
+  // Each would once have been accepted: a wrapped-around seed, an ignored budget, a NaN threshold.
+  for (const std::string args : {"collect --task bowl_plate --episodes 1 --seed -1 --out " + out + ".hdf5",
+                                 "train stage2 --data x.hdf5 --stage1 y --max-steps 0 --out " + out,
+                                 "train stage2 --data x.hdf5 --stage1 y --minutes nan --out " + out,
+                                 "eval-gate --checkpoint models/membench/full.safetensors --data x --thresholds nan --out " + out,
+                                 "eval-gate --checkpoint models/membench/full.safetensors --data x --thresholds 1.5 --out " + out,
+                                 "eval --checkpoint models/membench/full.safetensors --videos -1 --out " + out}) {
+    const CliRun r = run(args);
+    EXPECT_NE(r.exit_code, 0) << args;
+    EXPECT_NE(r.out.find("must be"), std::string::npos) << args << "\n" << r.out;
+    EXPECT_FALSE(fs::exists(out)) << args;
+    EXPECT_FALSE(fs::exists(out + ".hdf5")) << args;
+  }
+}
+
 TEST(Cli, InfoJsonParsesAndCountsTheTinyPreset) {
   const CliRun r = run("info --preset tiny --json");
   ASSERT_EQ(r.exit_code, 0) << r.out;

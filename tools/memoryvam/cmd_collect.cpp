@@ -15,11 +15,15 @@ void add_collect_command(CLI::App& app) {
   auto a = std::make_shared<Args>();
   auto* cmd = app.add_subcommand("collect", "run a task's scripted expert and write a LIBERO-layout HDF5 dataset");
   cmd->add_option("--task", a->task, "task name (see `memoryvam tasks`)")->required();
-  cmd->add_option("--episodes", a->options.episodes, "successful episodes to write")->capture_default_str();
+  cmd->add_option("--episodes", a->options.episodes, "successful episodes to write")->capture_default_str()
+      ->check(positive_number());
   cmd->add_option("--out", a->out, "output .hdf5 file")->required();
-  cmd->add_option("--seed", a->options.seed, "base seed; episode seeds are derived from it")->capture_default_str();
-  cmd->add_option("--resolution", a->options.resolution, "camera resolution (square)")->capture_default_str();
-  cmd->add_option("--compression", a->options.compression, "gzip level 0-9 for images")->capture_default_str();
+  cmd->add_option("--seed", a->options.seed, "base seed; episode seeds are derived from it")->capture_default_str()
+      ->check(non_negative_number());
+  cmd->add_option("--resolution", a->options.resolution, "camera resolution (square)")->capture_default_str()
+      ->check(positive_number());
+  cmd->add_option("--compression", a->options.compression, "gzip level 0-9 for images")->capture_default_str()
+      ->check(CLI::Range(0, 9));
   cmd->add_flag("--keep-failed", a->options.keep_failed, "also write episodes the expert failed (success = 0)");
   cmd->callback([a] {
     const auto s = eval::collect_demonstrations(a->task, a->out, a->options);

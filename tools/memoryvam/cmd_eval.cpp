@@ -69,7 +69,7 @@ void add_eval_command(CLI::App& app) {
   cmd->add_option("--tasks", a->tasks, "tasks (default: all fifteen)")->delimiter(',');
   cmd->add_option("--episodes", a->episodes, "episodes per task (seeds seed-base + i, disjoint from training)")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(positive_number());
   cmd->add_option("--seed-base", a->seed_base,
                   "first evaluation seed; episode i starts from seed-base + i (collection seeds have the top bit set, "
                   "so any seed below 2^62 is unseen in training)")
@@ -82,8 +82,8 @@ void add_eval_command(CLI::App& app) {
                 "shuffled-memory control: permute the history before compression (memory checkpoints only)");
   cmd->add_option("--num-envs", a->num_envs, "environments stepped in lockstep")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
-  cmd->add_option("--videos", a->videos, "rollout videos per task")->capture_default_str()->check(CLI::NonNegativeNumber);
+      ->check(positive_number());
+  cmd->add_option("--videos", a->videos, "rollout videos per task")->capture_default_str()->check(non_negative_number());
   cmd->add_option("--variant", a->variant, "label for the results (default: the checkpoint's run.variant)");
   cmd->add_option("--backbone", a->backbone, "label for the results (default: the checkpoint's run.backbone)");
   cmd->add_option("--out", a->out, "output folder")->capture_default_str();

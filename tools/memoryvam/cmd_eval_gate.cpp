@@ -25,8 +25,9 @@ void add_eval_gate_command(CLI::App& app) {
       ->required()->check(CLI::ExistingFile);
   cmd->add_option("--data", a->data, "held-out .hdf5 datasets or folders of them")->required();
   cmd->add_option("--slowdown", a->slowdowns, "replay speeds: every frame shown k times")
-      ->delimiter(',')->capture_default_str();
-  cmd->add_option("--thresholds", a->thresholds, "q thresholds")->delimiter(',')->capture_default_str();
+      ->delimiter(',')->capture_default_str()->check(positive_number());
+  cmd->add_option("--thresholds", a->thresholds, "q thresholds")->delimiter(',')->capture_default_str()
+      ->check(probability());
   cmd->add_option("--out", a->out, "output folder (gate_replay.md, .csv, .json; episodes_x<k>.json)")
       ->capture_default_str();
   cmd->callback([a] {

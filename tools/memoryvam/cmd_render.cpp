@@ -71,13 +71,15 @@ void add_render_command(CLI::App& app) {
   auto args = std::make_shared<RenderArgs>();
   auto* cmd = app.add_subcommand("render", "run one episode and write an MP4 and a PNG contact sheet");
   cmd->add_option("--task", args->task, "task name (see `memoryvam tasks`)")->required();
-  cmd->add_option("--seed", args->seed, "episode seed")->capture_default_str();
+  cmd->add_option("--seed", args->seed, "episode seed")->capture_default_str()->check(non_negative_number());
   cmd->add_option("--out", args->out, "output .mp4 file (the contact sheet goes to the same name with .png)")
       ->required();
   cmd->add_option("--policy", args->policy, "who acts: expert")->capture_default_str();
   cmd->add_option("--camera", args->camera, "agentview, eye_in_hand or both (side by side)")->capture_default_str();
-  cmd->add_option("--resolution", args->resolution, "camera resolution (square)")->capture_default_str();
-  cmd->add_option("--sheet-frames", args->sheet_frames, "frames on the contact sheet")->capture_default_str();
+  cmd->add_option("--resolution", args->resolution, "camera resolution (square)")->capture_default_str()
+      ->check(positive_number());
+  cmd->add_option("--sheet-frames", args->sheet_frames, "frames on the contact sheet")->capture_default_str()
+      ->check(positive_number());
   cmd->callback([args] { render(*args); });
 }
 

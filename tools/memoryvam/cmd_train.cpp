@@ -28,8 +28,10 @@ struct TrainArgs {
     out = default_out;
     cmd->add_option("--data", data, "dataset .hdf5 files or folders of them")->required();
     cmd->add_option("--out", out, "run folder (resumes when it has checkpoints)")->capture_default_str();
-    cmd->add_option("--max-steps", max_steps, "stop after this many steps (default: the preset's)");
-    cmd->add_option("--minutes", minutes, "wall-clock budget of this invocation; checkpoints and stops when spent");
+    cmd->add_option("--max-steps", max_steps, "stop after this many steps (default: the preset's)")
+        ->check(positive_number());
+    cmd->add_option("--minutes", minutes, "wall-clock budget of this invocation; checkpoints and stops when spent")
+        ->check(positive_number());
   }
   core::Config config() const {
     core::Config cfg = preset.resolve();

@@ -45,7 +45,6 @@ eval::Table score_table(const train::GateRefineResult& r, double tau_before) {
 void run(const Args& a) {
   a.refine.validate();
   if (a.episodes < 5) throw Error("train gate: --episodes must be at least 5 per task, got " + std::to_string(a.episodes));
-  if (a.num_envs <= 0) throw Error("train gate: --num-envs must be positive, got " + std::to_string(a.num_envs));
   for (const auto& t : a.tasks) sim::find_task(t);
   policy::Policy pol = policy::Policy::load(a.checkpoint);
   auto& model = *pol.model();
@@ -112,13 +111,16 @@ void add_train_gate_command(CLI::App& app) {
   cmd->add_option("--rollouts", a->rollouts, "reuse the rollouts.safetensors of an earlier run instead of new rollouts")
       ->check(CLI::ExistingFile)->excludes(tasks);
   cmd->add_option("--out", a->out, "output folder (checkpoint.safetensors, gate_refine.md, metrics.jsonl)")->required();
-  cmd->add_option("--episodes", a->episodes, "rollouts per task (every 5th is held out)")->capture_default_str();
-  cmd->add_option("--num-envs", a->num_envs, "environments in lockstep")->capture_default_str();
+  cmd->add_option("--episodes", a->episodes, "rollouts per task (every 5th is held out)")->capture_default_str()
+      ->check(positive_number());
+  cmd->add_option("--num-envs", a->num_envs, "environments in lockstep")->capture_default_str()
+      ->check(positive_number());
   cmd->add_option("--seed-base", a->seed_base, "first rollout seed (default 2^62: disjoint from eval and collection)")
       ->capture_default_str()->check(CLI::Range(eval::kGateRolloutSeedBase, int64_t{0x7fffffff00000000}));
-  cmd->add_option("--steps", a->refine.steps, "gate training steps")->capture_default_str();
-  cmd->add_option("--batch-size", a->refine.batch_size, "rows per step")->capture_default_str();
-  cmd->add_option("--lr", a->refine.lr, "Adam learning rate")->capture_default_str();
+  cmd->add_option("--steps", a->refine.steps, "gate training steps")->capture_default_str()->check(positive_number());
+  cmd->add_option("--batch-size", a->refine.batch_size, "rows per step")->capture_default_str()
+      ->check(positive_number());
+  cmd->add_option("--lr", a->refine.lr, "Adam learning rate")->capture_default_str()->check(positive_number());
   cmd->add_option("--val-fraction", a->refine.val_fraction, "share of episodes held out")->capture_default_str();
   cmd->callback([a] {
     if (a->tasks.empty() && a->rollouts.empty()) throw Error("train gate: give --tasks (new rollouts) or --rollouts FILE");

@@ -20,6 +20,13 @@ struct PresetOptions {
 /// The `bench` group every benchmark subcommand hangs under (created on first use).
 CLI::App* bench_group(CLI::App& app);
 
+/// Numeric option checks shared by every command, so a bad number is refused the same way everywhere (CLI11's own
+/// PositiveNumber lets "nan" through, and an unsigned option would wrap "-1" around):
+/// a finite number > 0; a finite number ≥ 0 (also for unsigned options such as seeds); a probability in (0, 1].
+const CLI::Validator& positive_number();
+const CLI::Validator& non_negative_number();
+const CLI::Validator& probability();
+
 void add_doctor_command(CLI::App& app);
 void add_info_command(CLI::App& app);
 void add_demo_command(CLI::App& app);

@@ -1,5 +1,8 @@
 #include "commands.h"
 
+#include <cmath>
+#include <string>
+
 namespace mvam::cli {
 
 void PresetOptions::add_to(CLI::App* cmd, const std::string& default_preset) {
@@ -19,6 +22,45 @@ CLI::App* bench_group(CLI::App& app) {
   auto* bench = app.add_subcommand("bench", "benchmarks");
   bench->require_subcommand(1);
   return bench;
+}
+
+namespace {
+
+// A validator from a predicate on the parsed value; the message names the accepted range and the value given.
+CLI::Validator number_check(bool (*ok)(double), const std::string& what, const std::string& name) {
+  return CLI::Validator(
+      [ok, what](std::string& text) -> std::string {
+        double v = 0;
+        size_t used = 0;
+        try {
+          v = std::stod(text, &used);
+        } catch (const std::exception&) {
+          used = 0;
+        }
+        if (used != text.size() || !ok(v)) return "must be " + what + ", got '" + text + "'";
+        return "";
+      },
+      what, name);
+}
+
+}  // namespace
+
+const CLI::Validator& positive_number() {
+  static const CLI::Validator v =
+      number_check([](double x) { return std::isfinite(x) && x > 0; }, "a finite number > 0", "POSITIVE");
+  return v;
+}
+
+const CLI::Validator& non_negative_number() {
+  static const CLI::Validator v =
+      number_check([](double x) { return std::isfinite(x) && x >= 0; }, "a finite number >= 0", "NON-NEGATIVE");
+  return v;
+}
+
+const CLI::Validator& probability() {
+  static const CLI::Validator v =
+      number_check([](double x) { return std::isfinite(x) && x > 0 && x <= 1; }, "a number in (0, 1]", "PROBABILITY");
+  return v;
 }
 
 }  // namespace mvam::cli
