@@ -52,7 +52,6 @@ void run(const Args& a) {
     throw Error(a.checkpoint + " has no Cue Gate (a memoryless checkpoint); train gate needs a memory variant");
   const double tau_before = pol.config().tau;
 
-  core::make_dirs(a.out);
   train::GateRollouts data;
   const std::string source = std::filesystem::weakly_canonical(a.checkpoint).string();
   if (!a.rollouts.empty()) {
@@ -72,6 +71,8 @@ void run(const Args& a) {
     ro.videos = 0;
     eval::run_rollouts(pol, task, ro, nullptr, &data);
   }
+  // The folder is made only once the inputs have passed; the rollouts are kept even if the refinement then fails.
+  core::make_dirs(a.out);
   if (a.rollouts.empty()) train::save_gate_rollouts(a.out + "/rollouts.safetensors", data);
   const train::GateRefineResult r = train::refine_cue_gate(model.cue_gate, data, tau_before, a.refine);
 
@@ -82,9 +83,9 @@ void run(const Args& a) {
   info.config_toml = cfg.to_toml();
   auto extra = nlohmann::json::parse(info.extra_json, nullptr, /*allow_exceptions=*/false);
   if (!extra.is_object()) extra = nlohmann::json::object();
-  extra["gate_refined"] = {{"from", a.checkpoint}, {"tasks", a.tasks}, {"rollouts", a.rollouts},        {"episodes_per_task", a.episodes},
-                           {"seed_base", a.seed_base}, {"steps", a.refine.steps}, {"best_step", r.best_step},
-                           {"tau_before", tau_before}, {"tau", r.tau}};
+  extra["gate_refined"] = {{"from", a.checkpoint},     {"tasks", a.tasks},         {"rollouts", a.rollouts},
+                           {"episodes_per_task", a.episodes}, {"seed_base", a.seed_base}, {"steps", a.refine.steps},
+                           {"best_step", r.best_step},     {"tau_before", tau_before}, {"tau", r.tau}};
   info.extra_json = extra.dump();
 
   const std::string ckpt = a.out + "/checkpoint.safetensors";
