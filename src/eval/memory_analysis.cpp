@@ -2,8 +2,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <numeric>
-#include <random>
 
 #include <torch/torch.h>
 
@@ -58,31 +56,6 @@ Table critical_frame_table(const at::Tensor& frame_embeddings, const std::vector
       tab.rows.push_back(std::move(row));
     }
   return tab;
-}
-
-std::vector<int64_t> derangement(int64_t n, uint64_t seed) {
-  if (n < 2) throw Error("derangement: need at least 2 environments to swap memories, got " + std::to_string(n));
-  std::mt19937_64 rng(seed);
-  std::vector<int64_t> p(static_cast<size_t>(n));
-  // Rejection sampling: a uniform permutation is a derangement with probability ≈ 1/e.
-  while (true) {
-    std::iota(p.begin(), p.end(), 0);
-    std::shuffle(p.begin(), p.end(), rng);
-    bool ok = true;
-    for (int64_t i = 0; i < n; ++i) ok = ok && p[static_cast<size_t>(i)] != i;
-    if (ok) return p;
-  }
-}
-
-at::Tensor shuffle_history(const at::Tensor& history, const at::Tensor& valid, uint64_t seed) {
-  check_dim(history, 2, "history [T, D]");
-  check_shape(valid, {history.size(0)}, "valid [T]");
-  const int64_t n = valid.to(torch::kLong).sum().item<int64_t>();
-  std::vector<int64_t> order(static_cast<size_t>(history.size(0)));
-  std::iota(order.begin(), order.end(), 0);
-  std::mt19937_64 rng(seed);
-  std::shuffle(order.begin(), order.begin() + n, rng);
-  return history.index_select(0, torch::tensor(order, torch::kLong).to(history.device()));
 }
 
 Table shuffled_memory_table(const std::vector<TaskSummary>& summaries, const std::string& variant,

@@ -37,27 +37,6 @@ TEST(MemoryAnalysis, CriticalFrameTable) {
   EXPECT_THROW(critical_frame_table(x, {0.1}, {1}), Error);
 }
 
-TEST(MemoryAnalysis, DerangementAndShuffledHistory) {
-  for (int64_t n : {2, 3, 10}) {
-    const auto p = derangement(n, 42);
-    std::set<int64_t> seen(p.begin(), p.end());
-    EXPECT_EQ(static_cast<int64_t>(seen.size()), n);
-    for (int64_t i = 0; i < n; ++i) EXPECT_NE(p[static_cast<size_t>(i)], i);
-    EXPECT_EQ(p, derangement(n, 42));
-  }
-  EXPECT_THROW(derangement(1, 0), Error);
-  const auto h = torch::arange(8, torch::kFloat).view({8, 1});
-  auto valid = torch::zeros({8}, torch::kBool);
-  valid.slice(0, 0, 5).fill_(true);
-  const auto s = shuffle_history(h, valid, 3);
-  // Valid frames permuted among themselves; padding untouched.
-  auto first = s.slice(0, 0, 5).flatten();
-  auto sorted = std::get<0>(first.sort());
-  EXPECT_TRUE(test::all_close(sorted, torch::arange(5, torch::kFloat)));
-  EXPECT_TRUE(test::all_close(s.slice(0, 5), h.slice(0, 5)));
-  EXPECT_FALSE(test::all_close(s, h));
-}
-
 TEST(MemoryAnalysis, ShuffledMemoryTable) {
   TaskSummary a{"full", "unet", "bowl_x3", 20, 0.6, 0.8, 100, 90, {}};
   TaskSummary b{"full_shuffled", "unet", "bowl_x3", 20, 0.1, 0.4, 100, 90, {}};

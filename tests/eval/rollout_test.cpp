@@ -78,4 +78,25 @@ TEST(Rollouts, AnUnsaturatedGateStopsAtTheFirstReplanWhereQReachesTheOverriddenT
   EXPECT_EQ(stopped.steps, expected_stop);
 }
 
+TEST(Rollouts, TheShuffledMemoryControlChangesWhatTheFullModelDoes) {
+  // End to end on the shipped full model: the same seed with its own history and with the history's order
+  // scrambled (recap.shuffle_history at load time) gives other gate values; the shuffled run repeats exactly.
+  const std::string path = std::string(MVAM_SOURCE_DIR) + "/models/membench/full.safetensors";
+  ASSERT_TRUE(std::filesystem::is_regular_file(path)) << path;
+  mvam::eval::RolloutOptions o;
+  o.episodes = 1;
+  o.max_steps = 60;
+  o.gate_stops = false;
+  mvam::policy::Policy real = mvam::policy::Policy::load(path);
+  mvam::policy::Policy shuffled = mvam::policy::Policy::load(path, {"recap.shuffle_history=true"});
+  const auto a = mvam::eval::run_rollouts(real, "bowl_x3", o).at(0);
+  const auto b = mvam::eval::run_rollouts(shuffled, "bowl_x3", o).at(0);
+  const auto c = mvam::eval::run_rollouts(shuffled, "bowl_x3", o).at(0);
+  ASSERT_EQ(a.gate_trace.size(), b.gate_trace.size());
+  double max_diff = 0;
+  for (size_t t = 0; t < a.gate_trace.size(); ++t) max_diff = std::max(max_diff, std::abs(a.gate_trace[t] - b.gate_trace[t]));
+  EXPECT_GT(max_diff, 1e-4);
+  EXPECT_EQ(b.gate_trace, c.gate_trace);
+}
+
 }  // namespace

@@ -4,8 +4,8 @@
 //
 //   // Frames just before the 2nd and 3rd placement of bowl×3 look alike (cosine ≈ 1) while the gate separates them.
 //   auto t = mvam::eval::critical_frame_table(frame_emb, episode.gate_trace, {112, 208, 288}, {"2nd", "3rd", "done"});
-//   // Shuffled-memory control: give each environment another episode's memory, or scramble its time order.
-//   auto perm = mvam::eval::derangement(num_envs, seed);
+//   // Shuffled-memory control (recap.shuffle_history, `memoryvam eval --shuffled-memory`): real vs shuffled success.
+//   auto c = mvam::eval::shuffled_memory_table(summaries, "full", "full_shuffled", "dit", tasks);
 //
 // Our reading of "cosine similarity of decision-critical frames vs the gate's outputs": for every pair of
 // decision-critical steps, the cosine similarity of their frame embeddings next to the gate probability at each step.
@@ -29,13 +29,6 @@ at::Tensor cosine_similarity_matrix(const at::Tensor& a, const at::Tensor& b);
 /// labels may be empty (then "step <t>").
 Table critical_frame_table(const at::Tensor& frame_embeddings, const std::vector<double>& gate_trace,
                            const std::vector<int64_t>& critical_steps, const std::vector<std::string>& labels = {});
-
-/// A permutation of 0..n−1 with no fixed point (n ≥ 2), deterministic for a seed: env i gets env perm[i]'s memory.
-std::vector<int64_t> derangement(int64_t n, uint64_t seed);
-
-/// Scrambles the time order of the valid frames of one history. history [T, D], valid [T] bool (valid frames first,
-/// as the history cache keeps them); padding stays in place. Deterministic for a seed.
-at::Tensor shuffle_history(const at::Tensor& history, const at::Tensor& valid, uint64_t seed);
 
 /// The shuffled-memory control table: per task of the layout, success (%) with the real memory (`variant`) and with
 /// shuffled memory (`shuffled_variant`), and the drop; an average row last. One backbone.
