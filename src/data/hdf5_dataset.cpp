@@ -387,6 +387,9 @@ DatasetReader::DatasetReader(std::string path) : path_(std::move(path)), h_(std:
     const int64_t ia = demo_index(a), ib = demo_index(b);
     return ia != ib ? ia < ib : a < b;
   });
+  // Nothing downstream means anything on an empty dataset (it would give an empty cache, or a shapeless error).
+  if (info_.demos.empty())
+    throw Error(path_ + ": no demonstrations under data/ (an empty dataset: write demos with `memoryvam collect`)");
 
   // Optional data-group attributes; LIBERO keeps the instruction in problem_info.
   const hid_t g = h_->data.get();
@@ -432,6 +435,7 @@ Episode DatasetReader::read(const std::string& demo_name, const ReadOptions& opt
   // Per-step arrays; T comes from actions and every other array must match it.
   ep.actions = read_tensor(d, "actions", {-1, kActionDim}, at::kFloat, path_, where);
   const int64_t T = ep.actions.size(0);
+  if (T == 0) throw Error(path_ + ": " + where + " has no steps (its actions are empty); remove it or re-run collect");
   if (!has_link(d, "obs")) throw Error(path_ + ": missing key " + where + "/obs");
   Hid obs(ok(H5Gopen2(d, "obs", H5P_DEFAULT), path_ + ": cannot open " + where + "/obs (corrupt?)"), H5Gclose);
   const std::string ow = where + "/obs";

@@ -9,6 +9,7 @@
 
 #include <cstdio>
 #include <filesystem>
+#include <functional>
 #include <fstream>
 #include <random>
 #include <thread>
@@ -180,6 +181,32 @@ TEST(Hdf5Dataset, ReadsLiberoLayoutWrittenByH5py) {
     EXPECT_EQ(ep.agentview_rgb[t][y][x][c].item<int64_t>(), (7 * t + 3 * y + 5 * x + c + d) % 256);
     EXPECT_EQ(ep.eye_in_hand_rgb[t][y][x][c].item<int64_t>(), ((255 - (7 * t + 3 * y + 5 * x + c + d)) % 256 + 256) % 256);
   }
+}
+
+TEST(Hdf5Dataset, EmptyDatasetsAndEmptyDemosAreRefusedByName) {
+  test::TempDir dir;
+  const std::string empty = dir.file("empty.hdf5"), zero = dir.file("zero.hdf5");
+  int rc = 0;
+  const std::string py = std::string(MVAM_PYTHON) + " -c \"import h5py, numpy, sys; f = h5py.File(sys.argv[1], 'w'); "
+                         "g = f.create_group('data'); ";
+  run_capture(py + "\" " + empty, &rc);
+  ASSERT_EQ(rc, 0);
+  run_capture(py + "d = g.create_group('demo_0'); d.attrs['instruction'] = 'x'; "
+                   "d['actions'] = numpy.zeros((0, 7), 'f4')\" " + zero, &rc);
+  ASSERT_EQ(rc, 0);
+  auto message = [](const std::function<void()>& f) {
+    try {
+      f();
+    } catch (const Error& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  const std::string m1 = message([&] { DatasetReader r(empty); });
+  EXPECT_NE(m1.find(empty), std::string::npos) << m1;
+  EXPECT_NE(m1.find("no demonstrations"), std::string::npos) << m1;
+  const std::string m2 = message([&] { DatasetReader(zero).read(0); });
+  EXPECT_NE(m2.find("data/demo_0 has no steps"), std::string::npos) << m2;
 }
 
 TEST(Hdf5Dataset, MissingKeyNamesFileAndKey) {
