@@ -57,16 +57,8 @@ AutoencoderResult run_autoencoder_training(const core::Config& cfg, const std::v
   spdlog::info("autoencoder: {} training frames at {}x{}", frames.size(0), frames.size(1), frames.size(2));
 
   AutoencoderTask task(ae, frames, o.batch_size, seed);
-  TrainerOptions t;
-  t.run_dir = out_dir;
-  t.max_steps = o.max_steps;
-  t.minutes = budget.minutes;
-  t.checkpoint_every = o.checkpoint_every;
-  t.log_every = o.log_every;
-  t.optimizer = o.optimizer;
-  t.label = "autoencoder";
   AutoencoderResult r;
-  r.summary = run_training(task, t, cfg);
+  r.summary = run_training(task, trainer_options(o, out_dir, o.max_steps, budget.minutes, "autoencoder"), cfg);
 
   // Freeze: calibrate the latent scale on a fixed subset, measure reconstruction, save the weights.
   ae->eval();

@@ -26,9 +26,7 @@ Stage1Options Stage1Options::from(const core::Config& cfg) {
   o.memoryless_steps = cfg.get_or<int64_t>("stage1.memoryless_steps", o.memoryless_steps);
   o.memory_lr_mult = cfg.get_or<double>("stage1.memory_lr_mult", o.memory_lr_mult);
   o.lambda_recon = cfg.get_or<double>("recon.lambda", o.lambda_recon);
-  o.lambda_eos = cfg.get_or<double>("cue_gate.lambda", o.lambda_eos);
-  o.sigma_clip = cfg.get_or<double>("history.sigma_clip", o.sigma_clip);
-  o.frame_stride = cfg.get_or<int64_t>("policy.frame_stride", o.frame_stride);
+  read_memory_loss_options(cfg, o);
   o.optimizer = OptimizerOptions::from(cfg, "stage1");
   o.validate();
   return o;
@@ -179,23 +177,6 @@ std::string Stage1Task::state_json() const {
   return nlohmann::json{{"sampler", "window"}, {"seed", seed_}, {"frames", sampler_.num_frames()}}.dump();
 }
 
-namespace {
-
-TrainerOptions phase_options(const Stage1Options& o, const std::string& dir, int64_t max_steps, double minutes,
-                             const std::string& label) {
-  TrainerOptions t;
-  t.run_dir = dir;
-  t.max_steps = max_steps;
-  t.minutes = minutes;
-  t.checkpoint_every = o.checkpoint_every;
-  t.log_every = o.log_every;
-  t.optimizer = o.optimizer;
-  t.label = label;
-  return t;
-}
-
-}  // namespace
-
 Stage1Result run_stage1(const core::Config& cfg, const std::vector<std::string>& files,
                         const std::string& autoencoder_path, const std::string& out_dir, const RunBudget& budget) {
   // Data: latents via the trained, frozen autoencoder; history embeddings from the caches.
@@ -234,7 +215,7 @@ Stage1Result run_stage1(const core::Config& cfg_in, const TrainingData& data, co
       Stage1Model m1(none_cfg);
       core::load_module(*m1->autoencoder, autoencoder_path);
       Stage1Task task(m1, data, opts, seed);
-      result.memoryless = run_training(task, phase_options(opts, dir1, steps1, minutes_left(), "stage1 memoryless"), none_cfg);
+      result.memoryless = run_training(task, trainer_options(opts, dir1, steps1, minutes_left(), "stage1 memoryless"), none_cfg);
       if (budget.count_flops) result.memoryless_flops = task.count_step_flops(0);
       if (!result.memoryless.reached_max_steps) {
         result.memoryless_checkpoint = result.final_checkpoint = result.memoryless.last_checkpoint;
@@ -261,7 +242,7 @@ Stage1Result run_stage1(const core::Config& cfg_in, const TrainingData& data, co
   // The recap's input statistics come from this data (a resumed run reloads the same ones from its checkpoint).
   set_recap_input_stats(*m2->recap, data);
   Stage1Task task(m2, data, opts, core::derive_seed(seed, "stage1/memory"));
-  result.memory = run_training(task, phase_options(opts, dir2, opts.max_steps, minutes_left(), "stage1 memory"), cfg);
+  result.memory = run_training(task, trainer_options(opts, dir2, opts.max_steps, minutes_left(), "stage1 memory"), cfg);
   if (budget.count_flops) result.memory_flops = task.count_step_flops(0);
   result.final_checkpoint = result.memory.last_checkpoint;
   return result;

@@ -21,9 +21,7 @@ namespace mvam::train {
 Stage2Options Stage2Options::from(const core::Config& cfg) {
   Stage2Options o;
   read_loop_options(cfg, "stage2.", o);
-  o.lambda_eos = cfg.get_or<double>("cue_gate.lambda", o.lambda_eos);
-  o.sigma_clip = cfg.get_or<double>("history.sigma_clip", o.sigma_clip);
-  o.frame_stride = cfg.get_or<int64_t>("policy.frame_stride", o.frame_stride);
+  read_memory_loss_options(cfg, o);
   o.probe_every = cfg.get_or<int64_t>("stage2.probe_every", o.probe_every);
   o.probe_windows = cfg.get_or<int64_t>("stage2.probe_windows", o.probe_windows);
   o.noise_samples = cfg.get_or<int64_t>("stage2.noise_samples", o.noise_samples);
@@ -236,15 +234,10 @@ TrainSummary train_stage2(core::Config cfg, const Stage2Start& start, const Trai
   policy::set_instructions(cfg, data.instructions());
 
   Stage2Task task(model, data, opts, seed);
-  TrainerOptions t;
-  t.run_dir = out_dir;
-  t.max_steps = opts.max_steps;
-  t.minutes = budget.minutes;
-  t.checkpoint_every = opts.checkpoint_every;
-  t.log_every = opts.log_every;
-  t.optimizer = opts.optimizer;
-  t.label = "stage2 " + memory::to_string(model->memory_config.variant);
-  return run_training(task, t, cfg);
+  return run_training(task,
+                      trainer_options(opts, out_dir, opts.max_steps, budget.minutes,
+                                      "stage2 " + memory::to_string(model->memory_config.variant)),
+                      cfg);
 }
 
 uint64_t stage2_seed(const core::Config& cfg) {

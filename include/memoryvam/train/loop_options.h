@@ -1,6 +1,6 @@
 #pragma once
-// The loop settings every trainer reads the same way, each under its own config prefix ("stage1.", "stage2.",
-// "train.ae_"): batch size, step budget, checkpoint and log cadence.
+// The settings the trainers read the same way: the loop (batch size, step budget, checkpoint and log cadence), each
+// under its own prefix ("stage1.", "stage2.", "train.ae_"), and the memory-loss keys both stages share.
 //
 //   mvam::train::read_loop_options(cfg, "stage2.", options);   // stage2.batch_size, stage2.max_steps, ...
 #include <cstdint>
@@ -8,6 +8,7 @@
 
 #include "memoryvam/core/config.h"
 #include "memoryvam/core/error.h"
+#include "memoryvam/train/trainer.h"
 
 namespace mvam::train {
 
@@ -23,6 +24,31 @@ void read_loop_options(const core::Config& cfg, const std::string& prefix, Optio
   if (o.max_steps < 0) throw Error(prefix + "max_steps must be >= 0, got " + std::to_string(o.max_steps));
   if (o.checkpoint_every < 1 || o.log_every < 1)
     throw Error(prefix + "checkpoint_every and " + prefix + "log_every must be >= 1");
+}
+
+/// The training loop's options for one run of a trainer: the trainer's cadence and optimizer, with this run's folder,
+/// step budget, wall-clock budget and progress label.
+template <class Options>
+TrainerOptions trainer_options(const Options& o, const std::string& run_dir, int64_t max_steps, double minutes,
+                               const std::string& label) {
+  TrainerOptions t;
+  t.run_dir = run_dir;
+  t.max_steps = max_steps;
+  t.minutes = minutes;
+  t.checkpoint_every = o.checkpoint_every;
+  t.log_every = o.log_every;
+  t.optimizer = o.optimizer;
+  t.label = label;
+  return t;
+}
+
+/// The keys Stage 1 and Stage 2 both read outside their own section: cue_gate.lambda (λ_eos), history.sigma_clip
+/// (training noise on the history) and policy.frame_stride. Each stage's Options::validate() checks them.
+template <class Options>
+void read_memory_loss_options(const core::Config& cfg, Options& o) {
+  o.lambda_eos = cfg.get_or<double>("cue_gate.lambda", o.lambda_eos);
+  o.sigma_clip = cfg.get_or<double>("history.sigma_clip", o.sigma_clip);
+  o.frame_stride = cfg.get_or<int64_t>("policy.frame_stride", o.frame_stride);
 }
 
 }  // namespace mvam::train
