@@ -7,6 +7,7 @@
 #include <fstream>
 #include <sstream>
 
+#include <fmt/format.h>
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 #include <torch/torch.h>
@@ -124,6 +125,11 @@ TrainSummary run_training(TrainTask& task, const TrainerOptions& o, const core::
   core::CheckpointInfo resumed;
   if (resume_from) {
     resumed = core::load_checkpoint(*resume_from, task.module(), nullptr, /*restore_rng=*/false);
+    // A budget below what the folder already holds cannot be honoured: say so instead of reporting that step.
+    if (resumed.step > o.max_steps)
+      throw Error(fmt::format("{}: {} already holds step {}, beyond the budget of {} steps; give --max-steps >= {} "
+                              "or another --out",
+                              o.label, o.run_dir, resumed.step, o.max_steps, resumed.step));
   } else if (!o.resume) {
     std::error_code ec;
     fs::remove_all(fs::path(o.run_dir) / kCheckpointDir, ec);

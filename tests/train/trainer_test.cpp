@@ -244,6 +244,31 @@ TEST(TrainTrainer, WarmStartLoadsMatchingWeightsAndKeepsNewOnesFresh) {
   }
 }
 
+TEST(TrainTrainer, ResumingWithABudgetBelowTheSavedStepIsRefused) {
+  mvam::test::TempDir dir;
+  torch::manual_seed(8);
+  ToyTask task;
+  TrainerOptions o;
+  o.run_dir = dir.path();
+  o.max_steps = 6;
+  o.checkpoint_every = 0;
+  ASSERT_EQ(run_training(task, o, toy_config()).end_step, 6);
+  const auto last = latest_checkpoint(dir.path());
+  ASSERT_TRUE(last);
+  const auto written = std::filesystem::last_write_time(*last);
+  o.max_steps = 6;  // the same budget again: nothing to do, not an error
+  EXPECT_EQ(run_training(task, o, toy_config()).end_step, 6);
+  o.max_steps = 3;
+  try {
+    run_training(task, o, toy_config());
+    FAIL() << "expected the smaller budget to be refused";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("already holds step 6"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(latest_checkpoint(dir.path()), last);  // nothing re-saved
+  EXPECT_EQ(std::filesystem::last_write_time(*last), written);
+}
+
 TEST(TrainTrainer, TimeBudgetStopsAndCheckpoints) {
   mvam::test::TempDir dir;
   torch::manual_seed(6);
