@@ -244,9 +244,12 @@ BatchPolicyOutput Policy::infer_batch(const std::vector<PolicyObservation>& obse
 
   // Cue Gate.
   t0 = Clock::now();
-  out.completion = model_->has_memory() ? model_->gate(features, batch).prob.to(torch::kFloat)
-                                        : torch::zeros({B}, torch::kFloat);
-  if (model_->has_memory()) out.gate_inputs = {features.pooled, batch.memory.tokens, batch.memory.mask, batch.text.pooled};
+  if (model_->has_memory()) {
+    out.completion = model_->gate(features, batch).prob.to(torch::kFloat);
+    out.gate_inputs = {features.pooled, batch.memory.tokens, batch.memory.mask, batch.text.pooled};
+  } else {
+    out.completion = torch::zeros({B}, torch::kFloat);
+  }
   out.timing.gate_ms += ms_since(t0);
 
   t0 = Clock::now();

@@ -122,17 +122,17 @@ struct Rows {
   at::Tensor vis, memory, mask, lang, label;  // [n, …], label [n] float
 };
 
-Rows stack_rows(const GateRollouts& d, const std::vector<int64_t>& idx) {
-  std::vector<at::Tensor> v, m, k, l;
-  std::vector<float> y;
-  for (int64_t i : idx) {
-    v.push_back(d.vis[i]);
-    m.push_back(d.memory[i]);
-    k.push_back(d.memory_mask[i]);
-    l.push_back(d.lang[i]);
-    y.push_back(d.complete[i] ? 1.f : 0.f);
-  }
-  return {torch::stack(v), torch::stack(m), torch::stack(k), torch::stack(l), torch::tensor(y)};
+// Every row of the rollouts, stacked once.
+Rows stack_rows(const GateRollouts& d) {
+  std::vector<float> y(d.complete.begin(), d.complete.end());
+  return {torch::stack(d.vis), torch::stack(d.memory), torch::stack(d.memory_mask), torch::stack(d.lang),
+          torch::tensor(y)};
+}
+
+// The rows `idx` [n] (long) of r.
+Rows pick(const Rows& r, const at::Tensor& idx) {
+  return {r.vis.index_select(0, idx), r.memory.index_select(0, idx), r.mask.index_select(0, idx),
+          r.lang.index_select(0, idx), r.label.index_select(0, idx)};
 }
 
 at::Tensor logits_of(memory::CueGate& gate, const Rows& r) {
@@ -145,11 +145,9 @@ double bce(memory::CueGate& gate, const Rows& r) {
 }
 
 // q [N] of every row, in row order.
-at::Tensor all_q(memory::CueGate& gate, const GateRollouts& d) {
-  std::vector<int64_t> idx(d.size());
-  for (int64_t i = 0; i < d.size(); ++i) idx[i] = i;
+at::Tensor all_q(memory::CueGate& gate, const Rows& all) {
   torch::NoGradGuard no_grad;
-  return torch::sigmoid(logits_of(gate, stack_rows(d, idx)));
+  return torch::sigmoid(logits_of(gate, all));
 }
 
 double mean_of(const std::map<std::string, double>& m) {
@@ -166,18 +164,16 @@ GateRefineResult refine_cue_gate(memory::CueGate& gate, const GateRollouts& data
   const int64_t E = static_cast<int64_t>(data.episodes.size());
   // Every k-th episode of each task is held out (episodes of a task need not be contiguous).
   const int64_t k = std::max<int64_t>(2, std::llround(1.0 / o.val_fraction));
-  std::vector<bool> is_val(E, false), is_train(E, false);
+  std::vector<bool> is_val(E, false);
   std::map<std::string, int64_t> seen;
-  for (int64_t e = 0; e < E; ++e) {
-    is_val[e] = (seen[data.episodes[e].task]++ % k) == k - 1;
-    is_train[e] = !is_val[e];
-  }
+  for (int64_t e = 0; e < E; ++e) is_val[e] = (seen[data.episodes[e].task]++ % k) == k - 1;
   std::vector<int64_t> train_idx, val_idx;
   for (int64_t i = 0; i < data.size(); ++i) (is_val[data.episode[i]] ? val_idx : train_idx).push_back(i);
   if (val_idx.empty() || train_idx.empty())
     throw Error("gate refinement: need at least " + std::to_string(k) + " episodes per task (" +
                 std::to_string(E) + " given) so that some are held out");
-  const Rows train = stack_rows(data, train_idx), val = stack_rows(data, val_idx);
+  const Rows all = stack_rows(data);
+  const Rows train = pick(all, torch::tensor(train_idx, torch::kLong)), val = pick(all, torch::tensor(val_idx, torch::kLong));
   const int64_t positives = static_cast<int64_t>(train.label.sum().item<double>());
   if (positives == 0 || positives == train.label.size(0))
     throw Error("gate refinement: the training rollouts have " + std::to_string(positives) + " complete rows of " +
@@ -188,7 +184,7 @@ GateRefineResult refine_cue_gate(memory::CueGate& gate, const GateRollouts& data
   res.train_rows = train.label.size(0);
   res.val_rows = val.label.size(0);
   res.positives = positives;
-  const auto before = gate_success(data, all_q(gate, data), tau_before, is_val);
+  const auto before = gate_success(data, all_q(gate, all), tau_before, is_val);
   res.val_loss_before = bce(gate, val);
 
   auto snapshot = [&] {
@@ -211,10 +207,8 @@ GateRefineResult refine_cue_gate(memory::CueGate& gate, const GateRollouts& data
   double running = 0;
   std::string post;
   for (int64_t step = 1; step <= o.steps; ++step) {
-    const at::Tensor pick = torch::randint(res.train_rows, {std::min(o.batch_size, res.train_rows)}, gen, torch::kLong);
-    const Rows b{train.vis.index_select(0, pick), train.memory.index_select(0, pick),
-                 train.mask.index_select(0, pick), train.lang.index_select(0, pick),
-                 train.label.index_select(0, pick)};
+    const at::Tensor idx = torch::randint(res.train_rows, {std::min(o.batch_size, res.train_rows)}, gen, torch::kLong);
+    const Rows b = pick(train, idx);
     const at::Tensor loss = torch::binary_cross_entropy_with_logits(logits_of(gate, b), b.label);
     opt.zero_grad();
     loss.backward();
@@ -240,7 +234,7 @@ GateRefineResult refine_cue_gate(memory::CueGate& gate, const GateRollouts& data
   res.val_loss_after = best_val;
 
   // The threshold that serves the validation episodes best, averaged over tasks (ties: the one nearest 0.5).
-  const at::Tensor q = all_q(gate, data);
+  const at::Tensor q = all_q(gate, all);
   double best_score = -1;
   for (int i = 1; i <= 19; ++i) {
     const double tau = 0.05 * i;

@@ -59,17 +59,18 @@ void run(const Args& a) {
     if (data.source != source)
       throw Error(a.rollouts + " was recorded with " + data.source + ", not " + source +
                   "; the gate's inputs depend on the checkpoint, so run without --rollouts");
-  }
-  data.source = source;
-  for (const auto& task : a.rollouts.empty() ? a.tasks : std::vector<std::string>{}) {
-    eval::RolloutOptions ro;
-    ro.episodes = a.episodes;
-    ro.num_envs = a.num_envs;
-    ro.seed_base = a.seed_base;
-    ro.gate_stops = false;
-    ro.backbone = model.kind;
-    ro.videos = 0;
-    eval::run_rollouts(pol, task, ro, nullptr, &data);
+  } else {
+    data.source = source;
+    for (const auto& task : a.tasks) {
+      eval::RolloutOptions ro;
+      ro.episodes = a.episodes;
+      ro.num_envs = a.num_envs;
+      ro.seed_base = a.seed_base;
+      ro.gate_stops = false;
+      ro.backbone = model.kind;
+      ro.videos = 0;
+      eval::run_rollouts(pol, task, ro, nullptr, &data);
+    }
   }
   // The folder is made only once the inputs have passed; the rollouts are kept even if the refinement then fails.
   core::make_dirs(a.out);
