@@ -33,7 +33,7 @@ mvam_area(core LIBS Torch::Torch spdlog::spdlog fmt::fmt nlohmann_json::nlohmann
 mvam_area(nn DEPS core)
 mvam_area(memory DEPS nn)
 mvam_area(diffusion DEPS nn)
-mvam_area(backbone DEPS memory diffusion)
+mvam_area(backbone DEPS memory diffusion LIBS ZLIB::ZLIB)
 mvam_area(policy DEPS backbone)
 mvam_area(data DEPS core LIBS mvam::hdf5)
 mvam_area(sim NO_PCH DEPS core LIBS mujoco::mujoco mvam::gl mvam::av PNG::PNG)

@@ -12,6 +12,8 @@ find_package(tomlplusplus REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(mujoco REQUIRED)
 find_package(PNG REQUIRED)
+# zlib reads OpenAI's gzipped CLIP merges file (bpe_simple_vocab_16e6.txt.gz); libpng depends on it anyway.
+find_package(ZLIB REQUIRED)
 find_package(Threads REQUIRED)
 find_package(PkgConfig REQUIRED)
 

@@ -12,11 +12,11 @@ PACKAGES=(
   # datasets, CLI, config, logging
   libhdf5-dev libcli11-dev libtomlplusplus-dev nlohmann-json3-dev libspdlog-dev libfmt-dev
   # images, video, plots
-  libpng-dev libavcodec-dev libavformat-dev libswscale-dev libavutil-dev libplplot-dev plplot-driver-cairo
+  libpng-dev zlib1g-dev libavcodec-dev libavformat-dev libswscale-dev libavutil-dev libplplot-dev plplot-driver-cairo
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
-  # reference scripts (Debian's /usr/bin/python3)
-  python3 python3-numpy python3-h5py python3-torch
+  # reference scripts (Debian's /usr/bin/python3; regex + PIL for the CLIP golden, scripts/golden/clip_golden.py)
+  python3 python3-numpy python3-h5py python3-torch python3-regex python3-pil
 )
 
 missing=()

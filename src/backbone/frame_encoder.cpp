@@ -4,6 +4,7 @@
 
 #include <torch/torch.h>
 
+#include "memoryvam/backbone/clip_encoders.h"
 #include "memoryvam/backbone/image_autoencoder.h"
 #include "memoryvam/core/config.h"
 #include "memoryvam/core/error.h"
@@ -70,8 +71,16 @@ std::string RandomConvFrameEncoder::name() const {
 
 std::shared_ptr<FrameEncoder> make_frame_encoder(const core::Config& cfg) {
   const std::string kind = cfg.get_or<std::string>("frame_encoder.kind", "random_conv");
+  if (kind == "clip") {
+    // Every size, the width D_clip included, comes from the file; the consumers check it against history.d_clip.
+    ClipFrameEncoderOptions o;
+    o.weights = cfg.get_or<std::string>("frame_encoder.weights", "");
+    o.num_heads = cfg.get_or<int64_t>("frame_encoder.num_heads", 0);
+    o.normalize = cfg.get_or<bool>("frame_encoder.normalize", false);
+    return std::make_shared<ClipFrameEncoder>(o);
+  }
   if (kind != "random_conv")
-    throw Error("frame_encoder.kind \"" + kind + "\" is not built in; use \"random_conv\" (CLIP needs its weights)");
+    throw Error("frame_encoder.kind \"" + kind + "\" is unknown; use \"random_conv\" (built in) or \"clip\" (with weights)");
   RandomConvFrameEncoderOptions o;
   o.dim = cfg.get_or<int64_t>("frame_encoder.dim", o.dim);
   o.seed = cfg.get_or<int64_t>("frame_encoder.seed", o.seed);

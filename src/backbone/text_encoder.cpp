@@ -5,6 +5,7 @@
 
 #include <torch/torch.h>
 
+#include "memoryvam/backbone/clip_encoders.h"
 #include "memoryvam/core/config.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
@@ -83,7 +84,26 @@ std::string HashTextEncoder::name() const {
 
 std::shared_ptr<TextEncoder> make_text_encoder(const core::Config& cfg) {
   const std::string kind = cfg.get_or<std::string>("text_encoder.kind", "hash");
-  if (kind != "hash") throw Error("text_encoder.kind \"" + kind + "\" is not built in; use \"hash\"");
+  if (kind == "clip") {
+    ClipTextEncoderOptions o;
+    o.weights = cfg.get_or<std::string>("text_encoder.weights", "");
+    o.vocab = cfg.get_or<std::string>("text_encoder.vocab", "");
+    o.merges = cfg.get_or<std::string>("text_encoder.merges", "");
+    o.num_heads = cfg.get_or<int64_t>("text_encoder.num_heads", 0);
+    auto enc = std::make_shared<ClipTextEncoder>(o);
+    // The backbones and the Cue Gate size themselves from these keys: they must say what the file has.
+    const std::vector<std::pair<std::string, int64_t>> sizes = {{"text_encoder.token_dim", enc->token_dim()},
+                                                                {"text_encoder.pooled_dim", enc->pooled_dim()},
+                                                                {"text_encoder.max_length", enc->max_length()}};
+    for (const auto& [key, n] : sizes)
+      if (cfg.has(key) && cfg.get<int64_t>(key) != n)
+        throw Error(key + " = " + std::to_string(cfg.get<int64_t>(key)) + " but the CLIP text tower in " + o.weights +
+                    " gives " + std::to_string(n) + "; set " + key + " = " + std::to_string(n) +
+                    (key == "text_encoder.pooled_dim" ? " (and cue_gate.d_lang)" : ""));
+    return enc;
+  }
+  if (kind != "hash")
+    throw Error("text_encoder.kind \"" + kind + "\" is unknown; use \"hash\" (built in) or \"clip\" (with weights)");
   HashTextEncoderOptions o;
   o.token_dim = cfg.get_or<int64_t>("text_encoder.token_dim", o.token_dim);
   o.pooled_dim = cfg.get_or<int64_t>("text_encoder.pooled_dim", o.pooled_dim);
