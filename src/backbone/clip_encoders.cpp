@@ -7,6 +7,7 @@
 #include <torch/torch.h>
 
 #include "memoryvam/backbone/clip_weights.h"
+#include "memoryvam/core/config.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
 
@@ -37,6 +38,25 @@ std::string require_file(const std::string& path, const std::string& key) {
 }
 
 }  // namespace
+
+std::vector<std::string> clip_setting_problems(const core::Config& cfg) {
+  std::vector<std::string> problems;
+  auto check = [&](const std::string& key, bool required, const std::string& what) {
+    const std::string path = cfg.get_or<std::string>(key, "");
+    if (path.empty() && required)
+      problems.push_back(key + " is not set: " + what + " (docs/backbone.md says how to get it)");
+    else if (!path.empty() && !std::filesystem::is_regular_file(path))
+      problems.push_back(key + " = \"" + path + "\": no such file");
+  };
+  if (cfg.get_or<std::string>("frame_encoder.kind", "") == "clip")
+    check("frame_encoder.weights", true, "the CLIP safetensors file for frame_encoder.kind = \"clip\"");
+  if (cfg.get_or<std::string>("text_encoder.kind", "") == "clip") {
+    check("text_encoder.weights", true, "the CLIP safetensors file for text_encoder.kind = \"clip\"");
+    check("text_encoder.vocab", false, "");
+    check("text_encoder.merges", true, "CLIP's merges.txt or bpe_simple_vocab_16e6.txt.gz");
+  }
+  return problems;
+}
 
 at::Tensor clip_preprocess(const at::Tensor& frames, int64_t size) {
   check_dim(frames, 4, "CLIP frames");

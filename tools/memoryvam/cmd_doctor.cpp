@@ -4,6 +4,7 @@
 #include <fmt/format.h>
 
 #include "commands.h"
+#include "memoryvam/backbone/clip_encoders.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/system_info.h"
 #include "memoryvam/data/hdf5_dataset.h"
@@ -13,8 +14,11 @@
 namespace mvam::cli {
 
 void add_doctor_command(CLI::App& app) {
-  auto* cmd = app.add_subcommand("doctor", "report libtorch, BLAS, threads, MuJoCo, HDF5, headless GL and CUDA");
-  cmd->callback([] {
+  auto* cmd = app.add_subcommand("doctor", "report libtorch, BLAS, threads, MuJoCo, HDF5, headless GL, CUDA and the "
+                                           "preset's encoder files");
+  auto opts = std::make_shared<PresetOptions>();
+  opts->add_to(cmd);
+  cmd->callback([opts] {
     const auto s = core::system_info();
     int problems = 0;
     auto row = [](const std::string& k, const std::string& v) { fmt::print("{:<18} {}\n", k, v); };
@@ -40,6 +44,14 @@ void add_doctor_command(CLI::App& app) {
     } else if (s.blas.vendor == "unknown") {
       ++problems;
       fmt::print(stderr, "problem: no optimised BLAS found in the process; fix: apt-get install libopenblas0-pthread\n");
+    }
+    // The preset's published encoders: their files must be set and present.
+    const auto cfg = opts->resolve();
+    row("encoders", fmt::format("frame {}, text {} (preset {})", cfg.get_or<std::string>("frame_encoder.kind", ""),
+                                cfg.get_or<std::string>("text_encoder.kind", ""), opts->preset));
+    for (const auto& p : backbone::clip_setting_problems(cfg)) {
+      ++problems;
+      fmt::print(stderr, "problem: {}\n", p);
     }
     if (problems) throw Error(fmt::format("doctor found {} problem(s); see above", problems));
     fmt::print("all required parts present\n");

@@ -6,6 +6,7 @@
 #include <nlohmann/json.hpp>
 
 #include "commands.h"
+#include "memoryvam/backbone/clip_encoders.h"
 #include "memoryvam/backbone/video_backbone.h"
 #include "memoryvam/memory/memory_config.h"
 
@@ -26,12 +27,20 @@ void add_info_command(CLI::App& app) {
     if (*json) {
       nlohmann::json params = nlohmann::json::object();
       for (const auto& [name, n] : counts) params[name] = n;
-      std::printf("%s\n", nlohmann::json{{"preset", opts->preset}, {"parameters", params}}.dump(2).c_str());
+      std::printf("%s\n", nlohmann::json{{"preset", opts->preset},
+                                          {"parameters", params},
+                                          {"encoder_problems", backbone::clip_setting_problems(cfg)}}
+                                .dump(2)
+                                .c_str());
       return;
     }
     std::printf("%s", cfg.to_toml().c_str());
     std::printf("\n# parameters\n");
     for (const auto& [name, n] : counts) std::printf("# %-24s %12lld\n", name.c_str(), static_cast<long long>(n));
+    // The frozen encoders are not counted above; say which they are and whether their files are set.
+    std::printf("\n# encoders: frame %s, text %s\n", cfg.get_or<std::string>("frame_encoder.kind", "").c_str(),
+                cfg.get_or<std::string>("text_encoder.kind", "").c_str());
+    for (const auto& p : backbone::clip_setting_problems(cfg)) std::printf("# missing: %s\n", p.c_str());
   });
 }
 

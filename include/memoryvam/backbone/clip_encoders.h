@@ -6,6 +6,7 @@
 //   at::Tensor x = enc->encode(frames);                   // uint8 [B, H, W, 3] → [B, 512]
 #include <cstdint>
 #include <string>
+#include <vector>
 
 #include <ATen/core/Tensor.h>
 
@@ -15,7 +16,16 @@
 #include "memoryvam/backbone/frame_encoder.h"
 #include "memoryvam/backbone/text_encoder.h"
 
+namespace mvam::core {
+class Config;
+}
+
 namespace mvam::backbone {
+
+/// What stops the config's CLIP encoders from loading, one line per problem (unset or missing weight, vocab or
+/// merges files), without reading the weights; empty when no encoder is kind "clip" or all files exist.
+/// `memoryvam info` and `memoryvam doctor` print these.
+std::vector<std::string> clip_setting_problems(const core::Config& cfg);
 
 /// CLIP's image preprocessing (clip.load's transform; Hugging Face's CLIPImageProcessor): the shortest side resized
 /// to `size` with bicubic interpolation (antialiased, PIL's kernel; width then height, each pass rounded to
