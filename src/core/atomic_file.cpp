@@ -7,6 +7,8 @@
 #include <sstream>
 
 #include "memoryvam/core/error.h"
+#include "memoryvam/core/regular_file.h"
+#include "memoryvam/core/temp_path.h"
 
 namespace mvam::core {
 
@@ -16,7 +18,8 @@ AtomicFile::AtomicFile(std::string path) : path_(std::move(path)) {
   fs::path p(path_);
   if (p.has_parent_path() && !fs::exists(p.parent_path()))
     throw Error(path_ + ": folder " + p.parent_path().string() + " does not exist; create it first");
-  temp_ = path_ + ".tmp." + std::to_string(::getpid());
+  remove_stale_temporaries(p.parent_path().string());
+  temp_ = core::temp_path(path_);
   out_.open(temp_, std::ios::binary | std::ios::trunc);
   if (!out_) throw Error(path_ + ": cannot open " + temp_ + " for writing (permissions? disk full?)");
 }
@@ -45,6 +48,7 @@ void write_file_atomic(const std::string& path, const std::string& bytes) {
 }
 
 std::string read_file(const std::string& path) {
+  require_regular_file(path);
   std::ifstream in(path, std::ios::binary);
   if (!in) throw Error(path + ": cannot open (does the file exist?)");
   std::ostringstream s;

@@ -1,5 +1,7 @@
 #include "memoryvam/core/checkpoint.h"
 
+#include <nlohmann/json.hpp>
+
 #include <cstring>
 #include <mutex>
 #include <sstream>
@@ -104,5 +106,19 @@ CheckpointInfo load_checkpoint(const std::string& path, torch::nn::Module& model
 }
 
 CheckpointInfo read_checkpoint_info(const std::string& path) { return info_from(read_safetensors(path), path); }
+
+std::string checkpoint_phase(const CheckpointInfo& info) {
+  const auto extra = nlohmann::json::parse(info.extra_json, nullptr, /*allow_exceptions=*/false);
+  if (!extra.is_object() || !extra.contains("label") || !extra["label"].is_string()) return "";
+  return extra["label"].get<std::string>();
+}
+
+void require_checkpoint_phase(const std::string& path, const CheckpointInfo& info, const std::string& expected,
+                              const std::string& use) {
+  const std::string phase = checkpoint_phase(info);
+  if (phase.empty() || phase.compare(0, expected.size(), expected) == 0) return;
+  throw Error(path + ": its metadata says the '" + phase + "' run wrote it, but " + use + " needs a " + expected +
+              " checkpoint");
+}
 
 }  // namespace mvam::core

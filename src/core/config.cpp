@@ -1,7 +1,9 @@
 #include "memoryvam/core/config.h"
 
 #include <cstdlib>
+#include <algorithm>
 #include <filesystem>
+#include <map>
 #include <sstream>
 
 #include <toml++/toml.h>
@@ -39,6 +41,66 @@ Config Config::from_string(const std::string& text, const std::string& origin) {
   return c;
 }
 
+namespace {
+
+// Leaf keys of a table (dotted) with their TOML type names; arrays are leaves.
+void collect_leaves(const toml::table& t, const std::string& prefix, std::map<std::string, std::string>& out) {
+  for (const auto& [k, v] : t) {
+    const std::string key = prefix + std::string(k.str());
+    if (const auto* sub = v.as_table())
+      collect_leaves(*sub, key + ".", out);
+    else
+      out[key] = [](const toml::node& n) {
+        std::ostringstream s;
+        s << n.type();
+        return s.str();
+      }(v);
+  }
+}
+
+size_t edit_distance(const std::string& a, const std::string& b) {
+  std::vector<size_t> row(b.size() + 1);
+  for (size_t j = 0; j <= b.size(); ++j) row[j] = j;
+  for (size_t i = 1; i <= a.size(); ++i) {
+    size_t diag = row[0];
+    row[0] = i;
+    for (size_t j = 1; j <= b.size(); ++j) {
+      const size_t up = row[j];
+      row[j] = std::min({row[j] + 1, row[j - 1] + 1, diag + (a[i - 1] != b[j - 1])});
+      diag = up;
+    }
+  }
+  return row[b.size()];
+}
+
+// A preset file outside the built-in ones is held to the keys and types the built-in presets define, as --set is:
+// a misspelt or unknown key would otherwise be ignored and its setting keep the default.
+void check_against_builtin_presets(const toml::table& table, const std::string& path) {
+  std::map<std::string, std::string> schema;
+  for (const char* name : {"tiny", "small", "paper"}) {
+    const std::string builtin = std::string(MVAM_SOURCE_DIR) + "/configs/" + name + ".toml";
+    collect_leaves(toml::parse(read_file(builtin), builtin), "", schema);
+  }
+  std::map<std::string, std::string> keys;
+  collect_leaves(table, "", keys);
+  for (const auto& [key, type] : keys) {
+    const auto it = schema.find(key);
+    if (it == schema.end()) {
+      std::string best;
+      size_t best_d = 3;
+      for (const auto& [known, t] : schema)
+        if (const size_t d = edit_distance(key, known); d < best_d) best_d = d, best = known;
+      throw Error(path + ": unknown key '" + key + "' (no built-in preset has it" +
+                  (best.empty() ? std::string("; the keys are those of configs/small.toml)")
+                                : "; did you mean '" + best + "'?)"));
+    }
+    if (type != it->second && !(it->second == "floating-point" && type == "integer"))
+      throw Error(path + ": '" + key + "' is a " + type + " value; the built-in presets make it " + it->second);
+  }
+}
+
+}  // namespace
+
 Config Config::load_preset(const std::string& name_or_path) {
   std::string path;
   if (name_or_path.size() > 5 && name_or_path.substr(name_or_path.size() - 5) == ".toml") {
@@ -54,6 +116,9 @@ Config Config::load_preset(const std::string& name_or_path) {
   }
   Config c = from_string(read_file(path), path);
   c.name_ = name_or_path;
+  std::error_code ec;
+  const bool builtin = fs::equivalent(fs::path(path).parent_path(), std::string(MVAM_SOURCE_DIR) + "/configs", ec);
+  if (!builtin) check_against_builtin_presets(c.impl_->table, path);
   return c;
 }
 

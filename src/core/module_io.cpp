@@ -29,22 +29,23 @@ void load_module_state(torch::nn::Module& module, const std::map<std::string, at
   if (n_unexpected)
     throw Error(origin + ": " + std::to_string(n_unexpected) + " unexpected weights (" + unexpected +
                 ") — was it saved from a model with the same config?");
+  for (auto& [k, dst] : own) copy_weight(dst, state.at(k), origin, k);
+}
+
+void copy_weight(at::Tensor& dst, const at::Tensor& src, const std::string& origin, const std::string& k) {
+  if (src.sizes() != dst.sizes())
+    throw Error(origin + ": weight '" + k + "' has shape " + shape_string(src.sizes()) + ", the model expects " +
+                shape_string(dst.sizes()) + " — check the preset / config the file was saved with");
+  // Same dtype, or a 16-bit float widened into a float32 weight (compact checkpoints); anything else is a file
+  // that was not written for this model, and converting it silently would hide that.
+  const bool widened = dst.scalar_type() == at::kFloat && (src.scalar_type() == at::kHalf ||
+                                                           src.scalar_type() == at::kBFloat16);
+  if (src.scalar_type() != dst.scalar_type() && !widened)
+    throw Error(origin + ": weight '" + k + "' is stored as " + std::string(c10::toString(src.scalar_type())) +
+                " but the model expects " + std::string(c10::toString(dst.scalar_type())) +
+                " — was the file written by memoryvam for this model?");
   torch::NoGradGuard no_grad;
-  for (auto& [k, dst] : own) {
-    const at::Tensor& src = state.at(k);
-    if (src.sizes() != dst.sizes())
-      throw Error(origin + ": weight '" + k + "' has shape " + shape_string(src.sizes()) + ", the model expects " +
-                  shape_string(dst.sizes()) + " — check the preset / config the file was saved with");
-    // Same dtype, or a 16-bit float widened into a float32 weight (compact checkpoints); anything else is a file
-    // that was not written for this model, and converting it silently would hide that.
-    const bool widened = dst.scalar_type() == at::kFloat && (src.scalar_type() == at::kHalf ||
-                                                             src.scalar_type() == at::kBFloat16);
-    if (src.scalar_type() != dst.scalar_type() && !widened)
-      throw Error(origin + ": weight '" + k + "' is stored as " + std::string(c10::toString(src.scalar_type())) +
-                  " but the model expects " + std::string(c10::toString(dst.scalar_type())) +
-                  " — was the file written by memoryvam for this model?");
-    dst.copy_(src.to(dst.scalar_type()));
-  }
+  dst.copy_(src.to(dst.scalar_type()));
 }
 
 void save_module(const torch::nn::Module& module, const std::string& path,

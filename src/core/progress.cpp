@@ -1,5 +1,7 @@
 #include "memoryvam/core/progress.h"
 
+#include "memoryvam/core/interrupt.h"
+
 #include <unistd.h>
 
 #include <cstdio>
@@ -57,6 +59,7 @@ std::string Progress::line() const {
 }
 
 void Progress::update(int64_t n, const std::string& postfix) {
+  check_stop();  // every loop that shows progress stops within one unit of SIGINT / SIGTERM (interrupt.h)
   count_ += n;
   if (!postfix.empty()) postfix_ = postfix;
   const auto now = Clock::now();

@@ -15,6 +15,9 @@
 #include <filesystem>
 #include <mutex>
 
+#include "memoryvam/core/atomic_file.h"
+#include "memoryvam/core/regular_file.h"
+#include "memoryvam/core/temp_path.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
 
@@ -212,6 +215,10 @@ at::Tensor read_tensor(hid_t group, const std::string& key, const std::vector<in
   Hid ftype(H5Dget_type(ds.get()), H5Tclose);
   const H5T_class_t cls = H5Tget_class(ftype.get());
   if (cls != H5T_INTEGER && cls != H5T_FLOAT) throw Error(file + ": " + full + " is not numeric");
+  // Images are 8-bit levels: HDF5 would cast floats (in [0, 1] or [0, 255]) silently and train on garbage.
+  if (dtype == at::kByte && (cls != H5T_INTEGER || H5Tget_size(ftype.get()) != 1 || H5Tget_sign(ftype.get()) != H5T_SGN_NONE))
+    throw Error(file + ": " + full + " is stored as " + (cls == H5T_FLOAT ? "float" : "a wider or signed integer") +
+                "; images must be uint8 (0..255) as LIBERO stores them; convert them before use");
   at::Tensor t = at::empty(shape, at::TensorOptions().dtype(dtype));
   hid_t mem = dtype == at::kFloat ? H5T_NATIVE_FLOAT : dtype == at::kByte ? H5T_NATIVE_UINT8 : H5T_NATIVE_INT32;
   if (t.numel() > 0 && H5Dread(ds.get(), mem, H5S_ALL, H5S_ALL, H5P_DEFAULT, t.data_ptr()) < 0)
@@ -263,7 +270,8 @@ DatasetWriter::DatasetWriter(std::string path, DatasetWriterOptions options)
   const fs::path p(path_);
   if (p.has_parent_path() && !fs::exists(p.parent_path()))
     throw Error(path_ + ": folder " + p.parent_path().string() + " does not exist; create it first");
-  temp_ = path_ + ".tmp." + std::to_string(::getpid());
+  core::remove_stale_temporaries(p.parent_path().string());  // a killed collect's OUT.tmp.<pid>
+  temp_ = core::temp_path(path_);
   // HDF5 1.8+ object-header format: metadata carries checksums too (h5py and LIBERO's tools read it).
   Hid fapl(H5Pcreate(H5P_FILE_ACCESS), H5Pclose);
   H5Pset_libver_bounds(fapl.get(), H5F_LIBVER_V110, H5F_LIBVER_V110);
@@ -370,6 +378,7 @@ DatasetReader::DatasetReader(std::string path) : path_(std::move(path)), h_(std:
   silence_hdf5();
   // Distinguish a missing file, a non-HDF5 file and a damaged one.
   if (!fs::exists(path_)) throw Error(path_ + ": dataset file does not exist");
+  core::require_regular_file(path_);
   if (H5Fis_hdf5(path_.c_str()) <= 0)
     throw Error(path_ + ": not an HDF5 file (wrong path, or the file is truncated or corrupt)");
   h_->file = Hid(H5Fopen(path_.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose);

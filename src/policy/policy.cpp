@@ -97,6 +97,7 @@ Policy Policy::from_config(const core::Config& cfg, std::vector<std::string> ins
 
 Policy Policy::load(const std::string& checkpoint_path, const std::vector<std::string>& runtime_overrides) {
   const core::CheckpointInfo info = core::read_checkpoint_info(checkpoint_path);
+  core::require_checkpoint_phase(checkpoint_path, info, "stage2", "a policy");
   core::Config cfg = core::Config::from_string(info.config_toml, checkpoint_path);
   // Only the runtime's own settings may change: the weights were trained for everything else.
   // recap.shuffle_history is the shuffled-memory control: the same weights reading a permuted history.

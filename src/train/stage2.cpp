@@ -8,6 +8,7 @@
 #include <spdlog/spdlog.h>
 #include <torch/torch.h>
 
+#include "memoryvam/core/checkpoint.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/seed.h"
 #include "memoryvam/memory/cue_gate.h"
@@ -202,8 +203,13 @@ struct Stage2Start {
 
 Stage2Start stage2_model(const core::Config& cfg, const std::string& stage1_checkpoint, uint64_t seed) {
   core::seed_everything(seed);
+  core::require_checkpoint_phase(stage1_checkpoint, core::read_checkpoint_info(stage1_checkpoint), "stage1",
+                                 "train stage2 --stage1");
   policy::PolicyModel model(cfg);
   WarmStartReport ws = warm_start(*model, stage1_checkpoint);
+  if (ws.loaded.empty())
+    throw Error(stage1_checkpoint + ": none of its " + std::to_string(ws.ignored.size()) +
+                " weights belong to this policy; give the Stage 1 checkpoint or run folder of the same preset");
   auto has = [](const std::vector<std::string>& names, const std::string& name) {
     return std::find(names.begin(), names.end(), name) != names.end();
   };

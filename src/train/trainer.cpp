@@ -15,10 +15,12 @@
 #include "memoryvam/core/atomic_file.h"
 #include "memoryvam/core/checkpoint.h"
 #include "memoryvam/core/error.h"
+#include "memoryvam/core/interrupt.h"
 #include "memoryvam/core/metrics.h"
 #include "memoryvam/core/module_io.h"
 #include "memoryvam/core/progress.h"
 #include "memoryvam/core/safetensors.h"
+#include "memoryvam/core/temp_path.h"
 
 namespace mvam::train {
 
@@ -116,6 +118,7 @@ TrainSummary run_training(TrainTask& task, const TrainerOptions& o, const core::
   if (o.run_dir.empty()) throw Error("run_training: run_dir is empty; pass --out DIR");
   if (o.max_steps < 0) throw Error("run_training: max_steps must be >= 0");
   core::make_dirs(o.run_dir);
+  core::remove_stale_temporaries((fs::path(o.run_dir) / kCheckpointDir).string());  // a killed save's .tmp.<pid>
   cfg.write((fs::path(o.run_dir) / "config.toml").string());
   const std::string metrics_path = (fs::path(o.run_dir) / "metrics.jsonl").string();
 
@@ -186,12 +189,19 @@ TrainSummary run_training(TrainTask& task, const TrainerOptions& o, const core::
       values["samples_per_s"] = samples / std::max(1e-9, elapsed());
       metrics.log(step, values);
     }
+    if (o.on_step) o.on_step(step);
+    const bool scheduled = o.checkpoint_every > 0 && step % o.checkpoint_every == 0 && step < o.max_steps;
+    if (scheduled) summary.last_checkpoint = save_step(task, opt, o, cfg, step);
+    // SIGINT / SIGTERM: keep the step just finished, then stop (interrupt.h).
+    if (core::stop_signal()) {
+      if (!scheduled) summary.last_checkpoint = save_step(task, opt, o, cfg, step);
+      spdlog::warn("{}: stopping at step {}; checkpoint {} (rerun the same command to resume)", o.label, step,
+                   summary.last_checkpoint);
+      core::check_stop();
+    }
     char post[96];
     std::snprintf(post, sizeof(post), "loss %.4f", loss);
     bar.update(1, post);
-    if (o.on_step) o.on_step(step);
-    if (o.checkpoint_every > 0 && step % o.checkpoint_every == 0 && step < o.max_steps)
-      summary.last_checkpoint = save_step(task, opt, o, cfg, step);
   }
   bar.finish();
   summary.seconds = elapsed();
@@ -224,7 +234,7 @@ WarmStartReport warm_start(torch::nn::Module& module, const std::string& checkpo
     if (it->second.sizes() != t.sizes())
       throw Error(checkpoint_path + ": '" + name + "' has shape " + c10::str(it->second.sizes()) + " but the model has " +
                   c10::str(t.sizes()) + "; warm start needs the same widths (check the preset)");
-    t.copy_(it->second.to(t.dtype()));
+    core::copy_weight(t, it->second, checkpoint_path, name);  // refuses another dtype instead of casting
     report.loaded.push_back(name);
   }
   for (const auto& [name, t] : saved)

@@ -35,10 +35,13 @@ TEST(VideoBackbone, PaperPresetIsCountedWithoutBuildingIt) {
   const auto counts = bb::parameter_counts(mvam::core::Config::load_preset("paper"));
   ASSERT_EQ(counts.size(), 5u);
   for (const auto& [name, n] : counts) std::printf("paper %-22s %14lld\n", name.c_str(), static_cast<long long>(n));
-  // SVD's UNet has ~1.5 B parameters; this one drops SVD's temporal ResBlocks, so it is smaller but the same order.
-  EXPECT_GT(counts[1].second, 500'000'000);
-  EXPECT_LT(counts[1].second, 2'000'000'000);
-  EXPECT_GT(counts[3].second, 1'000'000'000);  // Cosmos-like 2B-class DiT
+  // The exact counts docs/backbone.md states (autoencoder 61.2 M, UNet 865.9 M + 9.6 M memory K/V, DiT 2 832.6 M +
+  // 0.39 M): SVD's UNet has ~1.5 B parameters, this one drops SVD's temporal ResBlocks; the DiT is Cosmos-2B-like.
+  EXPECT_EQ(counts[0], (std::pair<std::string, int64_t>{"backbone.autoencoder", 61186955}));
+  EXPECT_EQ(counts[1], (std::pair<std::string, int64_t>{"backbone.unet", 865887684}));
+  EXPECT_EQ(counts[2], (std::pair<std::string, int64_t>{"backbone.unet.memory", 9584640}));
+  EXPECT_EQ(counts[3], (std::pair<std::string, int64_t>{"backbone.dit", 2832599056}));
+  EXPECT_EQ(counts[4], (std::pair<std::string, int64_t>{"backbone.dit.memory", 394240}));
 }
 
 // Not a unit test: the small preset's Stage 1 step time at batch 8 (prints figures for docs/backbone.md).

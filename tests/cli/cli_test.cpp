@@ -92,4 +92,53 @@ TEST(Cli, InfoJsonParsesAndCountsTheTinyPreset) {
   EXPECT_GT(j.at("parameters").at("memory.recap").get<int64_t>(), 0);
 }
 
+TEST(Cli, InfoAndDoctorNameTheMissingClipFiles) {
+  // The paper preset names CLIP for both encoders, with the weight paths left for the user to fill in.
+  const CliRun info = run("info --preset paper");
+  EXPECT_EQ(info.exit_code, 0) << info.out;
+  EXPECT_NE(info.out.find("# missing: frame_encoder.weights is not set"), std::string::npos) << info.out;
+  EXPECT_NE(info.out.find("# missing: text_encoder.merges is not set"), std::string::npos) << info.out;
+  const CliRun doctor = run("doctor --preset paper");
+  EXPECT_NE(doctor.exit_code, 0);
+  EXPECT_NE(doctor.out.find("problem: frame_encoder.weights is not set"), std::string::npos) << doctor.out;
+  const CliRun set = run("info --preset paper --set 'frame_encoder.weights=\"/nonexistent/ViT-B-32.safetensors\"'");
+  EXPECT_NE(set.out.find("frame_encoder.weights = \"/nonexistent/ViT-B-32.safetensors\": no such file"),
+            std::string::npos) << set.out;
+}
+
+TEST(Cli, BenchEncoderPrintsEveryRowAsJson) {
+  const CliRun r = run("bench encoder --batch 1 --repeats 1 --frame-size 32 --json");
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  const auto j = nlohmann::json::parse(r.out.substr(r.out.find('{')));
+  ASSERT_EQ(j["rows"].size(), 3u);
+  EXPECT_EQ(j["rows"][0]["flops_per_frame"], 8817623040LL);
+  EXPECT_NE(run("bench encoder --repeats 0").exit_code, 0);
+}
+
+TEST(Cli, SigintStopsCollectCleanlyWithExitCode130) {
+  const std::string dir = scratch("sigint");
+  fs::create_directories(dir);
+  const std::string out = dir + "/bowl.hdf5";
+  // A stale temporary of a killed earlier run (pid above any pid_max) is removed by the next collect.
+  const std::string stale = out + ".tmp.999999999";
+  std::FILE* f = std::fopen(stale.c_str(), "w");
+  ASSERT_NE(f, nullptr);
+  std::fclose(f);
+  // Interrupt a 200-episode collection once it is under way; `wait` reports its exit status.
+  const std::string cmd = std::string("cd ") + MVAM_SOURCE_DIR + " && (" + MVAM_CLI + " collect --task bowl_plate --episodes 200 --out " +
+                          out + " > " + dir + "/log.txt 2>&1 & pid=$!; sleep 4; kill -INT $pid; wait $pid; echo rc=$?)";
+  std::FILE* p = popen(cmd.c_str(), "r");
+  ASSERT_NE(p, nullptr);
+  std::array<char, 256> buf{};
+  std::string text;
+  while (size_t n = fread(buf.data(), 1, buf.size(), p)) text.append(buf.data(), n);
+  pclose(p);
+  EXPECT_NE(text.find("rc=130"), std::string::npos) << text;
+  EXPECT_FALSE(fs::exists(out));
+  EXPECT_FALSE(fs::exists(stale));
+  for (const auto& e : fs::directory_iterator(dir))
+    EXPECT_EQ(e.path().filename().string().find(".tmp."), std::string::npos) << "left behind: " << e.path();
+  fs::remove_all(dir);
+}
+
 }  // namespace

@@ -1,5 +1,7 @@
 #include "memoryvam/core/config.h"
 
+#include <fstream>
+
 #include "memoryvam/core/error.h"
 #include "support/fixture.h"
 
@@ -65,6 +67,22 @@ TEST(Config, ResolvedConfigRoundTrips) {
   EXPECT_EQ(d.get<int64_t>("recap.num_layers"), 3);
   EXPECT_EQ(d.get<std::string>("run.backbone"), c.get<std::string>("run.backbone"));
   EXPECT_EQ(d.to_toml().substr(d.to_toml().find('\n')), c.to_toml().substr(c.to_toml().find('\n')));
+}
+
+TEST(Config, PresetFilesAreCheckedAsStrictlyAsSet) {
+  mvam::test::TempDir dir;
+  const std::string path = dir.file("mine.toml");
+  auto load_with = [&](const std::string& text) {
+    std::ofstream(path) << text;
+    return error_of([&] { Config::load_preset(path); });
+  };
+  EXPECT_EQ(load_with("[recap]\nnum_layers = 2\n[stage2]\nlr = 1\n"), "");  // an integer where a float goes is fine
+  const std::string typo = load_with("[recap]\nnum_layer = 2\n");
+  EXPECT_NE(typo.find("mine.toml: unknown key 'recap.num_layer'"), std::string::npos) << typo;
+  EXPECT_NE(typo.find("did you mean 'recap.num_layers'?"), std::string::npos) << typo;
+  EXPECT_NE(load_with("[nonsense]\nvalue = 1\n").find("unknown key 'nonsense.value'"), std::string::npos);
+  EXPECT_NE(load_with("[recap]\nnum_layers = \"four\"\n").find("'recap.num_layers' is a string value; the built-in presets make it integer"),
+            std::string::npos);
 }
 
 }  // namespace

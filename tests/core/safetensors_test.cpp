@@ -1,5 +1,7 @@
 #include "memoryvam/core/safetensors.h"
 
+#include <sys/stat.h>
+
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
@@ -135,6 +137,21 @@ TEST(Safetensors, MissingFileNamesThePath) {
     FAIL();
   } catch (const mvam::Error& e) {
     EXPECT_NE(std::string(e.what()).find("/nonexistent/w.safetensors"), std::string::npos);
+  }
+}
+
+TEST(Safetensors, NonRegularFilesAreRefusedWithoutReading) {
+  // A device, a FIFO nobody writes to, and a folder: each read forever, blocked, or failed obscurely before.
+  mvam::test::TempDir dir;
+  const std::string fifo = dir.file("w.safetensors");
+  ASSERT_EQ(mkfifo(fifo.c_str(), 0600), 0);
+  for (const std::string& path : {std::string("/dev/zero"), fifo, dir.path()}) {
+    try {
+      mvam::core::read_safetensors(path);
+      ADD_FAILURE() << path << " was read";
+    } catch (const mvam::Error& e) {
+      EXPECT_NE(std::string(e.what()).find(path + ": not a regular file"), std::string::npos) << e.what();
+    }
   }
 }
 

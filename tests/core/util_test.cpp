@@ -1,15 +1,20 @@
 // Small core utilities: shape checks, progress lines, seeds, atomic files, metrics, system info.
+#include <csignal>
 #include <fstream>
+
+#include <unistd.h>
 
 #include <torch/torch.h>
 
 #include "memoryvam/core/atomic_file.h"
 #include "memoryvam/core/error.h"
+#include "memoryvam/core/interrupt.h"
 #include "memoryvam/core/metrics.h"
 #include "memoryvam/core/progress.h"
 #include "memoryvam/core/seed.h"
 #include "memoryvam/core/shape.h"
 #include "memoryvam/core/system_info.h"
+#include "memoryvam/core/temp_path.h"
 #include "support/fixture.h"
 
 namespace {
@@ -62,6 +67,35 @@ TEST(AtomicFile, UncommittedWriteLeavesNothing) {
   mvam::core::write_file_atomic(dir.file("out.txt"), "done");
   EXPECT_EQ(mvam::core::read_file(dir.file("out.txt")), "done");
   EXPECT_THROW(mvam::core::AtomicFile(dir.file("missing/out.txt")), mvam::Error);
+}
+
+TEST(AtomicFile, StaleTemporariesOfDeadProcessesAreRemoved) {
+  mvam::test::TempDir dir;
+  // 999999999 is above any pid_max, so no such process runs; the parent of this test runs.
+  const std::string dead = dir.file("step_00000100.safetensors.tmp.999999999");
+  const std::string alive = dir.file("other.hdf5.tmp." + std::to_string(::getppid()));
+  std::ofstream(dead) << "half";
+  std::ofstream(alive) << "in use";
+  mvam::core::write_file_atomic(dir.file("out.txt"), "done");
+  EXPECT_FALSE(std::filesystem::exists(dead));
+  EXPECT_TRUE(std::filesystem::exists(alive));
+  EXPECT_EQ(mvam::core::temp_path("x"), "x.tmp." + std::to_string(::getpid()));
+}
+
+TEST(Interrupt, ProgressStopsTheLoopWithTheSignalsExitCode) {
+  mvam::core::Progress p("train", 10, "step");
+  p.update(1);
+  mvam::core::request_stop_for_test(SIGTERM);
+  try {
+    p.update(1);
+    ADD_FAILURE() << "no stop";
+  } catch (const mvam::core::Interrupted& e) {
+    EXPECT_EQ(e.exit_code(), 143);
+    EXPECT_STREQ(e.what(), "interrupted by SIGTERM");
+  }
+  mvam::core::request_stop_for_test(0);
+  EXPECT_NO_THROW(p.update(1));
+  EXPECT_EQ(p.count(), 2);
 }
 
 TEST(Metrics, AppendsOneJsonObjectPerLine) {

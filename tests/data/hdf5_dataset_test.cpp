@@ -4,6 +4,7 @@
 #include <ATen/ATen.h>
 #include <nlohmann/json.hpp>
 
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -266,6 +267,40 @@ TEST(Hdf5Dataset, H5pyReadsMemoryvamFilesWithLiberoKeys) {
   const std::string bad = run_capture(std::string(MVAM_PYTHON) + " scripts/check_dataset.py " + libero, &rc);
   EXPECT_EQ(rc, 1) << bad;
   EXPECT_NE(bad.find("subgoal_progress"), std::string::npos) << bad;
+}
+
+TEST(Hdf5Dataset, FloatImagesAreRefusedNotCast) {
+  test::TempDir dir;
+  const std::string path = dir.file("libero.hdf5");
+  int rc = 0;
+  std::string out = run_capture(std::string(MVAM_PYTHON) + " scripts/make_libero_fixture.py " + path, &rc);
+  ASSERT_EQ(rc, 0) << out;
+  // The same frames as float32 in [0, 1], as some exporters write them.
+  out = run_capture(std::string(MVAM_PYTHON) + " -c \"import h5py, sys; f = h5py.File(sys.argv[1], 'r+'); "
+                    "g = f['data/demo_0/obs']; x = g['agentview_rgb'][()] / 255.0; del g['agentview_rgb']; "
+                    "g.create_dataset('agentview_rgb', data=x.astype('float32'))\" " + path, &rc);
+  ASSERT_EQ(rc, 0) << out;
+  try {
+    DatasetReader(path).read(0);
+    ADD_FAILURE() << "float images were read";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("agentview_rgb is stored as float; images must be uint8"), std::string::npos)
+        << e.what();
+  }
+}
+
+TEST(Hdf5Dataset, NonRegularFilesAreRefusedWithoutReading) {
+  test::TempDir dir;
+  const std::string fifo = dir.file("fifo.hdf5");
+  ASSERT_EQ(mkfifo(fifo.c_str(), 0600), 0);
+  for (const std::string& path : {std::string("/dev/zero"), fifo, dir.path()}) {
+    try {
+      read_dataset(path);
+      ADD_FAILURE() << path << " was read";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find(path + ": not a regular file"), std::string::npos) << e.what();
+    }
+  }
 }
 
 TEST(Hdf5Dataset, TruncatedOrGarbageFileIsAClearError) {

@@ -338,6 +338,27 @@ TEST_F(TrainStages, Stage2RefusesARecapTrainedWithTheOtherInputScaling) {
   EXPECT_THROW(run_stage2(cfg(), files_, resolve_stage1_checkpoint(s1_plain, cfg()), dir_->file("s2_std"), {}), Error);
 }
 
+// A checkpoint's metadata says which phase wrote it: the autoencoder run's checkpoint is refused as a Stage 1
+// start and as a policy, naming what it is (it used to train Stage 2 on a random backbone, "0 tensors loaded").
+TEST_F(TrainStages, WrongPhaseCheckpointsAreRefusedByTheirMetadata) {
+  const auto ae_ckpt = latest_checkpoint(dir_->file("ae"));
+  ASSERT_TRUE(ae_ckpt.has_value());
+  auto message = [](const std::function<void()>& f) {
+    try {
+      f();
+    } catch (const Error& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  const std::string s2 = message([&] { run_stage2(cfg(), files_, *ae_ckpt, dir_->file("s2_from_ae"), {}); });
+  EXPECT_NE(s2.find("its metadata says the 'autoencoder' run wrote it, but train stage2 --stage1 needs a stage1 "
+                    "checkpoint"), std::string::npos) << s2;
+  EXPECT_FALSE(std::filesystem::exists(dir_->file("s2_from_ae")));
+  const std::string pol = message([&] { policy::Policy::load(*ae_ckpt); });
+  EXPECT_NE(pol.find("needs a stage2 checkpoint"), std::string::npos) << pol;
+}
+
 // The pipeline loads its data once: Stage 1 and Stage 2 on preloaded data train exactly as from the files, and
 // data without what a variant needs is refused.
 TEST_F(TrainStages, StagesOnPreloadedDataMatchTheFileVersions) {

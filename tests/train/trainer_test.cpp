@@ -3,11 +3,15 @@
 #include <fstream>
 
 #include <nlohmann/json.hpp>
+#include <csignal>
+
 #include <torch/torch.h>
 
 #include "memoryvam/core/checkpoint.h"
 #include "memoryvam/core/config.h"
 #include "memoryvam/core/error.h"
+#include "memoryvam/core/interrupt.h"
+#include "memoryvam/core/safetensors.h"
 #include "memoryvam/core/seed.h"
 #include "memoryvam/train/flop_count.h"
 #include "memoryvam/train/optimizer.h"
@@ -242,6 +246,52 @@ TEST(TrainTrainer, WarmStartLoadsMatchingWeightsAndKeepsNewOnesFresh) {
   } catch (const mvam::Error& e) {
     EXPECT_NE(std::string(e.what()).find("body."), std::string::npos) << e.what();
   }
+}
+
+TEST(TrainTrainer, WarmStartRefusesAnotherDtypeInsteadOfCasting) {
+  mvam::test::TempDir dir;
+  torch::manual_seed(4);
+  ToyTask memoryless(/*with_memory=*/false);
+  TrainerOptions o;
+  o.run_dir = dir.path();
+  o.max_steps = 1;
+  auto s = run_training(memoryless, o, toy_config());
+  // The same checkpoint with one weight rewritten as int32 of the right shape.
+  auto f = mvam::core::read_safetensors(s.last_checkpoint);
+  f.tensors["model/body.weight"] = f.tensors["model/body.weight"].to(torch::kInt);
+  const std::string path = dir.file("int.safetensors");
+  mvam::core::write_safetensors(path, f);
+  Toy toy(false);
+  try {
+    warm_start(*toy, path);
+    FAIL() << "an int32 weight was cast and loaded";
+  } catch (const mvam::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("'body.weight' is stored as Int but the model expects Float"), std::string::npos)
+        << e.what();
+  }
+}
+
+TEST(TrainTrainer, AStopSignalKeepsTheFinishedStepAndResumes) {
+  mvam::test::TempDir dir;
+  torch::manual_seed(4);
+  ToyTask task;
+  TrainerOptions o;
+  o.run_dir = dir.path();
+  o.max_steps = 6;
+  o.checkpoint_every = 0;
+  o.on_step = [](int64_t step) {
+    if (step == 2) mvam::core::request_stop_for_test(SIGINT);
+  };
+  EXPECT_THROW(run_training(task, o, toy_config()), mvam::core::Interrupted);
+  mvam::core::request_stop_for_test(0);
+  const auto kept = latest_checkpoint(dir.path());
+  ASSERT_TRUE(kept.has_value());
+  EXPECT_EQ(mvam::core::read_checkpoint_info(*kept).step, 2);
+  o.on_step = nullptr;
+  o.resume = true;
+  const auto s = run_training(task, o, toy_config());
+  EXPECT_EQ(s.start_step, 2);
+  EXPECT_EQ(s.end_step, 6);
 }
 
 TEST(TrainTrainer, ResumingWithABudgetBelowTheSavedStepIsRefused) {

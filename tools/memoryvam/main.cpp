@@ -8,10 +8,12 @@
 
 #include "commands.h"
 #include "memoryvam/core/error.h"
+#include "memoryvam/core/interrupt.h"
 #include "memoryvam/core/log.h"
 
 int main(int argc, char** argv) {
   mvam::core::init_logging();
+  mvam::core::install_stop_handlers();
   CLI::App app{"memoryvam: episodic memory for video-world-model robot policies"};
   app.require_subcommand(1);
   mvam::cli::add_doctor_command(app);
@@ -30,6 +32,7 @@ int main(int argc, char** argv) {
   mvam::cli::add_render_command(app);
   mvam::cli::add_tasks_command(app);
   mvam::cli::add_bench_memory_command(app);
+  mvam::cli::add_bench_encoder_command(app);
   // CLI11 reports a misspelt command only as "A subcommand is required": name it and list the real ones.
   const auto commands = app.get_subcommands([](CLI::App* c) { return !c->get_name().empty(); });
   const bool known = argc > 1 && std::any_of(commands.begin(), commands.end(),
@@ -45,6 +48,9 @@ int main(int argc, char** argv) {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     return app.exit(e);
+  } catch (const mvam::core::Interrupted& e) {
+    std::fprintf(stderr, "memoryvam: %s; outputs written so far are kept, temporaries removed\n", e.what());
+    return e.exit_code();
   } catch (const mvam::Error& e) {
     std::fprintf(stderr, "memoryvam: error: %s\n", e.what());
     return 1;

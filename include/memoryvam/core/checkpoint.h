@@ -34,4 +34,13 @@ CheckpointInfo load_checkpoint(const std::string& path, torch::nn::Module& model
 /// Reads only the info (config, step, extra) of a checkpoint, e.g. to build the model before loading it.
 CheckpointInfo read_checkpoint_info(const std::string& path);
 
+/// The training phase that wrote a checkpoint, from its metadata (extra.label: "autoencoder", "stage1 memoryless",
+/// "stage1 memory", "stage2 <variant>"); "" when the file does not say (written before phases were recorded).
+std::string checkpoint_phase(const CheckpointInfo& info);
+
+/// Throws mvam::Error naming the file, the phase its metadata records and what `use` needs, unless that phase
+/// starts with `expected` ("autoencoder", "stage1", "stage2"). A file that records no phase is accepted.
+void require_checkpoint_phase(const std::string& path, const CheckpointInfo& info, const std::string& expected,
+                              const std::string& use);
+
 }  // namespace mvam::core

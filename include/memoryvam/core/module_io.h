@@ -20,6 +20,9 @@ std::map<std::string, at::Tensor> module_state(const torch::nn::Module& module);
 void load_module_state(torch::nn::Module& module, const std::map<std::string, at::Tensor>& state,
                        const std::string& origin);
 
+/// Copies one saved tensor into a weight after the checks load_module_state makes: the same shape, and the same
+/// dtype or a 16-bit float widened into float32. `origin` (the file) and `name` appear in the error.
+void copy_weight(at::Tensor& dst, const at::Tensor& src, const std::string& origin, const std::string& name);
 /// Saves the module's state (plus metadata) as a safetensors file, atomically.
 void save_module(const torch::nn::Module& module, const std::string& path,
                  const std::map<std::string, std::string>& metadata = {});

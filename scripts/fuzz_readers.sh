@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# Fuzzes the readers of outside files with libFuzzer under ASan + UBSan (Debian's clang-14, libfuzzer-14-dev):
+# the safetensors reader (checkpoints, caches, CLIP weights), the TOML config reader, and the HDF5 episode reader.
+#   scripts/fuzz_readers.sh [RUNS] [TARGET...]     (default 1000000 inputs each; targets safetensors config hdf5)
+# Seeds are real files the project writes (presets, a checkpoint-like safetensors file, a membench-layout dataset).
+# Exit status non-zero on any finding; the crashing input is left in build/fuzz/<target>-crash-*.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+RUNS=${1:-1000000}
+shift || true
+TARGETS=("$@")
+[ ${#TARGETS[@]} -eq 0 ] && TARGETS=(safetensors config hdf5)
+OUT=build/fuzz
+mkdir -p "$OUT"
+FLAGS=(-std=c++17 -O1 -g -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined
+       -D_GLIBCXX_USE_CXX11_ABI=1 -DTOML_HEADER_ONLY=0 -DTOML_SHARED_LIB=1 -DSPDLOG_COMPILED_LIB
+       -DSPDLOG_FMT_EXTERNAL -DSPDLOG_SHARED_LIB -DFMT_SHARED -DMVAM_SOURCE_DIR="\"$PWD\""
+       -Iinclude -isystem /usr/include/torch/csrc/api/include -isystem /usr/include/hdf5/serial)
+LIBS=(-ltorch -ltorch_cpu -lc10 -ltomlplusplus -lspdlog -lfmt -L/usr/lib/x86_64-linux-gnu/hdf5/serial -lhdf5)
+CORE=(src/core/atomic_file.cpp src/core/regular_file.cpp src/core/temp_path.cpp src/core/shape.cpp)
+declare -A SOURCES=(
+  [safetensors]="src/core/safetensors.cpp"
+  [config]="src/core/config.cpp"
+  [hdf5]="src/data/hdf5_dataset.cpp src/data/episode.cpp"
+)
+seed_corpus() {
+  local target=$1 dir=$OUT/$1-corpus
+  mkdir -p "$dir"
+  case $target in
+    config) cp configs/*.toml "$dir/" ;;
+    safetensors) cp tests/data/golden/clip/clip_golden.safetensors tests/data/golden/memory/memory_golden.safetensors "$dir/" ;;
+    hdf5) /usr/bin/python3 scripts/make_libero_fixture.py "$dir/libero.hdf5" >/dev/null ;;
+  esac
+}
+for t in "${TARGETS[@]}"; do
+  echo "== $t: building"
+  # shellcheck disable=SC2086
+  nice -n 19 clang++-14 "${FLAGS[@]}" "tests/fuzz/${t}_fuzz.cpp" ${SOURCES[$t]} "${CORE[@]}" "${LIBS[@]}" \
+    -Wl,-rpath,/usr/lib/x86_64-linux-gnu/hdf5/serial -o "$OUT/${t}_fuzz"
+  seed_corpus "$t"
+  echo "== $t: $RUNS inputs"
+  # -rss_limit_mb bounds memory per input; ASan reports leaks at exit (detect_leaks=1).
+  ASAN_OPTIONS=detect_leaks=1 nice -n 19 "$OUT/${t}_fuzz" -runs="$RUNS" -max_len=8192 -rss_limit_mb=2048 \
+    -timeout=10 -artifact_prefix="$OUT/$t-" -print_final_stats=1 "$OUT/$t-corpus"
+done
