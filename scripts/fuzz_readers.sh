@@ -3,6 +3,7 @@
 # the safetensors reader (checkpoints, caches, CLIP weights), the TOML config reader, and the HDF5 episode reader.
 #   scripts/fuzz_readers.sh [RUNS] [TARGET...]     (default 1000000 inputs each; targets safetensors config hdf5)
 # Seeds are real files the project writes (presets, a checkpoint-like safetensors file, a membench-layout dataset).
+# The HDF5 reader runs at ≈ 250 inputs/s here (every input is a file HDF5 opens), so give it fewer RUNS.
 # Exit status non-zero on any finding; the crashing input is left in build/fuzz/<target>-crash-*.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -23,6 +24,8 @@ declare -A SOURCES=(
   [config]="src/core/config.cpp"
   [hdf5]="src/data/hdf5_dataset.cpp src/data/episode.cpp"
 )
+# Inputs up to the size of the seeds: a small HDF5 dataset is ≈ 50 KB.
+declare -A MAX_LEN=([safetensors]=8192 [config]=8192 [hdf5]=65536)
 seed_corpus() {
   local target=$1 dir=$OUT/$1-corpus
   mkdir -p "$dir"
@@ -39,7 +42,11 @@ for t in "${TARGETS[@]}"; do
     -Wl,-rpath,/usr/lib/x86_64-linux-gnu/hdf5/serial -o "$OUT/${t}_fuzz"
   seed_corpus "$t"
   echo "== $t: $RUNS inputs"
-  # -rss_limit_mb bounds memory per input; ASan reports leaks at exit (detect_leaks=1).
-  ASAN_OPTIONS=detect_leaks=1 nice -n 19 "$OUT/${t}_fuzz" -runs="$RUNS" -max_len=8192 -rss_limit_mb=2048 \
+  # -rss_limit_mb bounds memory per input; ASan reports leaks at exit (detect_leaks=1). libhdf5's metadata cache
+  # mallocs sizes read from the file (0x59…b0 seen): glibc returns NULL and HDF5 reports an error, which the
+  # reader turns into a one-line error (checked with the release build), but ASan aborts unless told to return NULL.
+  asan=detect_leaks=1
+  [ "$t" = hdf5 ] && asan=$asan:allocator_may_return_null=1
+  ASAN_OPTIONS=$asan nice -n 19 "$OUT/${t}_fuzz" -runs="$RUNS" -max_len="${MAX_LEN[$t]}" -rss_limit_mb=2048 \
     -timeout=10 -artifact_prefix="$OUT/$t-" -print_final_stats=1 "$OUT/$t-corpus"
 done

@@ -37,7 +37,7 @@ endforeach()
 if(TARGET memoryvam_cli)
   add_executable(mvam_test_cli ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.cpp)
   target_link_libraries(mvam_test_cli PRIVATE GTest::gtest GTest::gtest_main nlohmann_json::nlohmann_json)
-  target_compile_definitions(mvam_test_cli PRIVATE MVAM_CLI="$<TARGET_FILE:memoryvam_cli>"
+  target_compile_definitions(mvam_test_cli PRIVATE MVAM_CLI="$<TARGET_FILE:memoryvam_cli>" MVAM_PYTHON="/usr/bin/python3"
                                                    MVAM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   add_dependencies(mvam_test_cli memoryvam_cli)
   gtest_discover_tests(mvam_test_cli DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60

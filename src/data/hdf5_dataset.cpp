@@ -201,6 +201,16 @@ at::Tensor read_tensor(hid_t group, const std::string& key, const std::vector<in
   if (rank < 0) throw Error(file + ": cannot read the shape of " + full);
   std::vector<hsize_t> dims(static_cast<size_t>(rank));
   H5Sget_simple_extent_dims(space.get(), dims.data(), nullptr);
+  // A corrupt or hostile file can declare any extent: bound the tensor before allocating it (16 GiB per field is
+  // far above any real demonstration), so the error names the file instead of coming from the allocator.
+  constexpr uint64_t kMaxFieldBytes = uint64_t{1} << 34;
+  uint64_t bytes = 8;
+  for (const hsize_t d : dims)
+    if (d != 0 && bytes > kMaxFieldBytes / d)
+      throw Error(fmt::format("{}: {} declares an implausible shape {} (over 16 GiB; corrupt file?)", file, full,
+                              shape_string(std::vector<int64_t>(dims.begin(), dims.end()))));
+    else
+      bytes *= d;
   std::vector<int64_t> shape(dims.begin(), dims.end());
   // A [T, 1] column where [T] is expected (some exporters write rewards that way) is accepted and squeezed.
   if (expected.size() == 1 && shape.size() == 2 && shape[1] == 1) shape.pop_back();

@@ -1,9 +1,12 @@
 // The `memoryvam` command line, run as a user runs it: bad arguments give one line naming the problem, a non-zero
 // exit and nothing written; machine-readable output parses.
+#include <algorithm>
 #include <array>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <string>
+#include <vector>
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
@@ -17,8 +20,10 @@ struct CliRun {
   std::string out;  // stdout and stderr together
 };
 
-CliRun run(const std::string& args) {
-  const std::string cmd = std::string("cd ") + MVAM_SOURCE_DIR + " && " + MVAM_CLI + " " + args + " 2>&1";
+// Runs `memoryvam args` from the source tree; with timeout_s > 0 it is killed after that long (exit code 124).
+CliRun run(const std::string& args, int timeout_s = 0) {
+  const std::string limit = timeout_s > 0 ? "timeout " + std::to_string(timeout_s) + " " : "";
+  const std::string cmd = std::string("cd ") + MVAM_SOURCE_DIR + " && " + limit + MVAM_CLI + " " + args + " 2>&1";
   CliRun r;
   FILE* p = popen(cmd.c_str(), "r");
   if (!p) return r;
@@ -138,6 +143,57 @@ TEST(Cli, SigintStopsCollectCleanlyWithExitCode130) {
   EXPECT_FALSE(fs::exists(stale));
   for (const auto& e : fs::directory_iterator(dir))
     EXPECT_EQ(e.path().filename().string().find(".tmp."), std::string::npos) << "left behind: " << e.path();
+  fs::remove_all(dir);
+}
+
+// The malformed-input corpus (scripts/make_bad_inputs.py) through every command that reads that kind of file:
+// each run fails (non-zero), names the file, and writes nothing.
+TEST(Cli, EveryMalformedInputIsRefusedByNameWithNothingWritten) {
+  const std::string dir = scratch("bad_inputs");
+  const CliRun made = [&] {
+    CliRun r;
+    const std::string cmd = std::string("cd ") + MVAM_SOURCE_DIR + " && " + MVAM_PYTHON +
+                            " scripts/make_bad_inputs.py " + dir + " 2>&1";
+    r.exit_code = std::system(cmd.c_str());
+    return r;
+  }();
+  ASSERT_EQ(made.exit_code, 0);
+  const std::string out = dir + "/out";
+  // {kind, command with X = the bad file and O = the output}; export copies any well-formed checkpoint container,
+  // so it sees only the files whose container is broken.
+  const std::vector<std::pair<std::string, std::string>> commands = {
+      {"checkpoints", "eval --checkpoint X --tasks bowl_plate --episodes 1 --out O"},
+      {"checkpoints", "train gate --checkpoint X --tasks bowl_plate --episodes 5 --out O"},
+      {"datasets", "embed --data X --out O"},
+      {"datasets", "eval-gate --checkpoint models/membench/full.safetensors --data X --out O"},
+      {"configs", "info --preset X"},
+      {"configs", "embed --preset X --data " + dir + "/valid.hdf5 --out O"},
+  };
+  const std::vector<std::string> export_refuses = {"empty", "truncated_header", "truncated_data", "garbage_header",
+                                                   "foreign", "checkpoint.fifo", "checkpoint.folder"};
+  int runs = 0;
+  auto check = [&](const std::string& file, const std::string& command) {
+    fs::remove_all(out);
+    std::string args = command;
+    args.replace(args.find('X'), 1, file);
+    if (const auto o = args.find(" O"); o != std::string::npos) args.replace(o + 1, 1, out);
+    const CliRun r = run(args, /*timeout_s=*/60);
+    ++runs;
+    EXPECT_NE(r.exit_code, 0) << args << "\n" << r.out;
+    EXPECT_NE(r.exit_code, 124) << args << " hung";
+    EXPECT_NE(r.out.find(fs::path(file).filename().string()), std::string::npos) << args << "\n" << r.out;
+    EXPECT_FALSE(fs::exists(out)) << args << " wrote " << out;
+  };
+  for (const auto& [kind, command] : commands)
+    for (const auto& e : fs::directory_iterator(dir + "/" + kind)) check(e.path().string(), command);
+  for (const auto& e : fs::directory_iterator(dir + "/checkpoints")) {
+    const std::string stem = e.path().stem().string(), name = e.path().filename().string();
+    if (std::find(export_refuses.begin(), export_refuses.end(), stem) != export_refuses.end() ||
+        std::find(export_refuses.begin(), export_refuses.end(), name) != export_refuses.end())
+      check(e.path().string(), "export --checkpoint X --out O");
+  }
+  std::printf("%d bad-input runs\n", runs);
+  EXPECT_GE(runs, 55);
   fs::remove_all(dir);
 }
 

@@ -289,6 +289,27 @@ TEST(Hdf5Dataset, FloatImagesAreRefusedNotCast) {
   }
 }
 
+TEST(Hdf5Dataset, AnImplausibleDeclaredShapeIsRefusedBeforeAllocating) {
+  // Found by scripts/fuzz_readers.sh: an extent read from the file reached the allocator, whose c10 error did not
+  // name the file. Here: actions declared [2^40, 7] (HDF5 stores no data for unwritten chunks).
+  test::TempDir dir;
+  const std::string path = dir.file("libero.hdf5");
+  int rc = 0;
+  std::string out = run_capture(std::string(MVAM_PYTHON) + " scripts/make_libero_fixture.py " + path, &rc);
+  ASSERT_EQ(rc, 0) << out;
+  out = run_capture(std::string(MVAM_PYTHON) + " -c \"import h5py, sys; f = h5py.File(sys.argv[1], 'r+'); "
+                    "g = f['data/demo_0']; del g['actions']; "
+                    "g.create_dataset('actions', shape=(2**40, 7), dtype='f4', chunks=(1, 7))\" " + path, &rc);
+  ASSERT_EQ(rc, 0) << out;
+  try {
+    DatasetReader(path).read(0);
+    ADD_FAILURE() << "a 2^40-row field was allocated";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("data/demo_0/actions declares an implausible shape"), std::string::npos)
+        << e.what();
+  }
+}
+
 TEST(Hdf5Dataset, NonRegularFilesAreRefusedWithoutReading) {
   test::TempDir dir;
   const std::string fifo = dir.file("fifo.hdf5");
