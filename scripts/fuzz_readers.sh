@@ -46,7 +46,10 @@ for t in "${TARGETS[@]}"; do
   # mallocs sizes read from the file (0x59…b0 seen): glibc returns NULL and HDF5 reports an error, which the
   # reader turns into a one-line error (checked with the release build), but ASan aborts unless told to return NULL.
   asan=detect_leaks=1
-  [ "$t" = hdf5 ] && asan=$asan:allocator_may_return_null=1
-  ASAN_OPTIONS=$asan nice -n 19 "$OUT/${t}_fuzz" -runs="$RUNS" -max_len="${MAX_LEN[$t]}" -rss_limit_mb=2048 \
+  [ "$t" = hdf5 ] && asan=$asan:allocator_may_return_null=1:fast_unwind_on_malloc=0  # full stacks for the suppressions
+  # libhdf5's own leaks on corrupt files (scripts/fuzz_hdf5_lsan.supp says which and why).
+  lsan=""
+  [ "$t" = hdf5 ] && lsan=suppressions=$PWD/scripts/fuzz_hdf5_lsan.supp
+  LSAN_OPTIONS=$lsan ASAN_OPTIONS=$asan nice -n 19 "$OUT/${t}_fuzz" -runs="$RUNS" -max_len="${MAX_LEN[$t]}" -rss_limit_mb=2048 \
     -timeout=10 -artifact_prefix="$OUT/$t-" -print_final_stats=1 "$OUT/$t-corpus"
 done
