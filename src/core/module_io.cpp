@@ -44,6 +44,10 @@ void copy_weight(at::Tensor& dst, const at::Tensor& src, const std::string& orig
     throw Error(origin + ": weight '" + k + "' is stored as " + std::string(c10::toString(src.scalar_type())) +
                 " but the model expects " + std::string(c10::toString(dst.scalar_type())) +
                 " — was the file written by memoryvam for this model?");
+  // A diverged run's NaN weights would surface only as NaN actions far from their cause.
+  if (at::isFloatingType(src.scalar_type()) && src.numel() > 0 && !at::isfinite(src).all().item<bool>())
+    throw Error(origin + ": weight '" + k + "' holds NaN or infinite values (a diverged training run or a corrupt "
+                "file); use an earlier checkpoint");
   torch::NoGradGuard no_grad;
   dst.copy_(src.to(dst.scalar_type()));
 }

@@ -191,7 +191,7 @@ T read_scalar_attr(hid_t obj, const char* name, hid_t mem_type, const std::strin
 // Reads a numeric dataset into a tensor of `dtype`, letting HDF5 convert from the stored type (LIBERO stores
 // float64 actions and uint8 rewards; memoryvam stores float32). `expected` uses -1 for any size.
 at::Tensor read_tensor(hid_t group, const std::string& key, const std::vector<int64_t>& expected,
-                       at::ScalarType dtype, const std::string& file, const std::string& where) {
+                       at::ScalarType dtype, const std::string& file, const std::string& where, bool image = false) {
   const std::string full = where + "/" + key;
   if (!has_link(group, key)) throw Error(file + ": missing key " + full);
   Hid ds(ok(H5Dopen2(group, key.c_str(), H5P_DEFAULT), file + ": cannot open " + full + " (corrupt file?)"),
@@ -226,13 +226,19 @@ at::Tensor read_tensor(hid_t group, const std::string& key, const std::vector<in
   const H5T_class_t cls = H5Tget_class(ftype.get());
   if (cls != H5T_INTEGER && cls != H5T_FLOAT) throw Error(file + ": " + full + " is not numeric");
   // Images are 8-bit levels: HDF5 would cast floats (in [0, 1] or [0, 255]) silently and train on garbage.
-  if (dtype == at::kByte && (cls != H5T_INTEGER || H5Tget_size(ftype.get()) != 1 || H5Tget_sign(ftype.get()) != H5T_SGN_NONE))
+  if (image && (cls != H5T_INTEGER || H5Tget_size(ftype.get()) != 1 || H5Tget_sign(ftype.get()) != H5T_SGN_NONE))
     throw Error(file + ": " + full + " is stored as " + (cls == H5T_FLOAT ? "float" : "a wider or signed integer") +
                 "; images must be uint8 (0..255) as LIBERO stores them; convert them before use");
   at::Tensor t = at::empty(shape, at::TensorOptions().dtype(dtype));
   hid_t mem = dtype == at::kFloat ? H5T_NATIVE_FLOAT : dtype == at::kByte ? H5T_NATIVE_UINT8 : H5T_NATIVE_INT32;
   if (t.numel() > 0 && H5Dread(ds.get(), mem, H5S_ALL, H5S_ALL, H5P_DEFAULT, t.data_ptr()) < 0)
     throw Error(file + ": cannot read " + full + " (file truncated or corrupt?)");
+  // NaN or Inf in a recorded signal would surface much later as a NaN loss or normaliser; name it here.
+  if (dtype == at::kFloat && t.numel() > 0 && !at::isfinite(t).all().item<bool>()) {
+    const int64_t row = at::logical_not(at::isfinite(t)).reshape({t.size(0), -1}).any(1).nonzero()[0][0].item<int64_t>();
+    throw Error(fmt::format("{}: {} holds NaN or infinite values (first at step {}); repair or drop this demo", file,
+                            full, row));
+  }
   return t;
 }
 
@@ -459,8 +465,8 @@ Episode DatasetReader::read(const std::string& demo_name, const ReadOptions& opt
   Hid obs(ok(H5Gopen2(d, "obs", H5P_DEFAULT), path_ + ": cannot open " + where + "/obs (corrupt?)"), H5Gclose);
   const std::string ow = where + "/obs";
   if (options.images) {
-    ep.agentview_rgb = read_tensor(obs.get(), "agentview_rgb", {T, -1, -1, 3}, at::kByte, path_, ow);
-    ep.eye_in_hand_rgb = read_tensor(obs.get(), "eye_in_hand_rgb", {T, -1, -1, 3}, at::kByte, path_, ow);
+    ep.agentview_rgb = read_tensor(obs.get(), "agentview_rgb", {T, -1, -1, 3}, at::kByte, path_, ow, /*image=*/true);
+    ep.eye_in_hand_rgb = read_tensor(obs.get(), "eye_in_hand_rgb", {T, -1, -1, 3}, at::kByte, path_, ow, /*image=*/true);
   }
   ep.ee_pos = read_tensor(obs.get(), "ee_pos", {T, 3}, at::kFloat, path_, ow);
   ep.ee_ori = read_tensor(obs.get(), "ee_ori", {T, 3}, at::kFloat, path_, ow);

@@ -1,5 +1,7 @@
 #include "memoryvam/core/checkpoint.h"
 
+#include <limits>
+
 #include <torch/torch.h>
 
 #include "memoryvam/core/error.h"
@@ -92,6 +94,25 @@ TEST(Checkpoint, RejectsMismatchedModel) {
     FAIL();
   } catch (const mvam::Error& e) {
     EXPECT_NE(std::string(e.what()).find("fc1.weight"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Checkpoint, NaNWeightsAreRefusedByNameAndFile) {
+  // A diverged run's weights used to load and surface only as NaN actions ("check the input").
+  mvam::test::TempDir dir;
+  Net a;
+  {
+    torch::NoGradGuard no_grad;
+    a->fc2->weight[1][3] = std::numeric_limits<float>::quiet_NaN();
+  }
+  mvam::core::save_checkpoint(dir.file("nan.safetensors"), *a, nullptr, {});
+  Net b;
+  try {
+    mvam::core::load_checkpoint(dir.file("nan.safetensors"), *b, nullptr);
+    FAIL() << "NaN weights were loaded";
+  } catch (const mvam::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("nan.safetensors: weight 'fc2.weight' holds NaN or infinite values"),
+              std::string::npos) << e.what();
   }
 }
 

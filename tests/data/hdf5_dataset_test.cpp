@@ -310,6 +310,24 @@ TEST(Hdf5Dataset, AnImplausibleDeclaredShapeIsRefusedBeforeAllocating) {
   }
 }
 
+TEST(Hdf5Dataset, NaNInARecordedSignalNamesFileFieldAndStep) {
+  test::TempDir dir;
+  const std::string path = dir.file("libero.hdf5");
+  int rc = 0;
+  std::string out = run_capture(std::string(MVAM_PYTHON) + " scripts/make_libero_fixture.py " + path, &rc);
+  ASSERT_EQ(rc, 0) << out;
+  out = run_capture(std::string(MVAM_PYTHON) + " -c \"import h5py, sys; f = h5py.File(sys.argv[1], 'r+'); "
+                    "f['data/demo_1/obs/ee_pos'][2, 1] = float('nan')\" " + path, &rc);
+  ASSERT_EQ(rc, 0) << out;
+  try {
+    DatasetReader(path).read(1);
+    ADD_FAILURE() << "NaN was read";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("data/demo_1/obs/ee_pos holds NaN or infinite values (first at step 2)"),
+              std::string::npos) << e.what();
+  }
+}
+
 TEST(Hdf5Dataset, NonRegularFilesAreRefusedWithoutReading) {
   test::TempDir dir;
   const std::string fifo = dir.file("fifo.hdf5");
