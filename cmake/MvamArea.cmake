@@ -41,3 +41,15 @@ function(mvam_use_pch target)
   endif()
   target_precompile_headers(${target} REUSE_FROM mvam_pch)
 endfunction()
+
+# mvam_torch_free_library(NAME DIR [LIBS target...])
+# A static library from src/DIR/*.cpp that must not see libtorch (the serve area's wire codec and client, which a
+# robot process links alone): no precompiled header, and only core's header-only error.h from the project.
+function(mvam_torch_free_library name dir)
+  cmake_parse_arguments(A "" "" "LIBS" ${ARGN})
+  file(GLOB srcs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/${dir}/*.cpp)
+  add_library(${name} STATIC ${srcs})
+  target_include_directories(${name} PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>)
+  target_compile_options(${name} PRIVATE -Wall -Wextra -Wno-unused-parameter)
+  target_link_libraries(${name} PUBLIC ${A_LIBS} Threads::Threads)
+endfunction()

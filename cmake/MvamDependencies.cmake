@@ -43,3 +43,7 @@ endif()
 if(MVAM_BUILD_BENCH)
   find_package(benchmark REQUIRED)
 endif()
+
+# The policy server: Boost.Beast / Asio (header-only) and msgpack-cxx (header-only; its config is named msgpack).
+find_package(Boost 1.74 REQUIRED)
+find_package(msgpack CONFIG REQUIRED)

@@ -15,6 +15,8 @@ PACKAGES=(
   libpng-dev libavcodec-dev libavformat-dev libswscale-dev libavutil-dev libplplot-dev plplot-driver-cairo
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
+  # policy server (Boost.Beast / Asio, msgpack codec) and its Python client and tests (websockets 10.x asyncio API)
+  libboost-dev libmsgpack-cxx-dev python3-websockets python3-msgpack
   # reference scripts (Debian's /usr/bin/python3)
   python3 python3-numpy python3-h5py python3-torch
 )
