@@ -43,3 +43,16 @@ if(TARGET memoryvam_cli)
   gtest_discover_tests(mvam_test_cli DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
       WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} PROPERTIES LABELS "unit;cli")
 endif()
+
+# The policy server end to end (tests/serve_e2e/): the built `memoryvam serve` driven by scripts/policy_client.py.
+if(TARGET memoryvam_cli AND TARGET mvam_serve)
+  add_executable(mvam_test_serve_e2e ${CMAKE_CURRENT_SOURCE_DIR}/serve_e2e/serve_e2e_test.cpp)
+  target_include_directories(mvam_test_serve_e2e PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_link_libraries(mvam_test_serve_e2e PRIVATE mvam_policy GTest::gtest GTest::gtest_main)
+  target_compile_definitions(mvam_test_serve_e2e PRIVATE MVAM_CLI="$<TARGET_FILE:memoryvam_cli>"
+                                                          MVAM_PYTHON="/usr/bin/python3")
+  mvam_use_pch(mvam_test_serve_e2e)
+  add_dependencies(mvam_test_serve_e2e memoryvam_cli)
+  gtest_discover_tests(mvam_test_serve_e2e DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
+      WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} PROPERTIES LABELS "unit;serve" TIMEOUT 300)
+endif()

@@ -47,5 +47,7 @@ void add_train_command(CLI::App& app);
 void add_train_gate_command(CLI::App& app);
 void add_embed_command(CLI::App& app);
 void add_export_command(CLI::App& app);
+/// `serve`: the policy server (docs/server.md).
+void add_serve_command(CLI::App& app);
 
 }  // namespace mvam::cli

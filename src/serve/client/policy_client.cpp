@@ -36,11 +36,13 @@ struct PolicyClient::Impl {
     }
     std::string frame = beast::buffers_to_string(buf.data());
     if (ws.got_text()) {
-      // Drain to the close frame so that the server's close code is seen, then report its message.
+      // Read on to the close frame so that the server's close code is seen, then report its message.
       beast::flat_buffer rest;
       ws.read(rest, ec);
       open = false;
-      throw Error("policy server error: " + frame);
+      const auto code = ws.reason().code;
+      throw Error("policy server error" + (code != 0 ? " (close " + std::to_string(code) + ")" : std::string()) + ": " +
+                  frame);
     }
     return frame;
   }
@@ -59,9 +61,13 @@ PolicyClient::PolicyClient(const PolicyClientOptions& options) : impl_(std::make
       if (!key.empty()) req.set(beast::http::field::authorization, "Api-Key " + key);
     }));
     impl_->ws.read_message_max(1u << 30);
+    // The asynchronous handshake, run to completion here: Beast's synchronous one leaves the response empty
+    // when the server declines (so a 401 could not be told from any other refusal).
     websocket::response_type res;
     beast::error_code ec;
-    impl_->ws.handshake(res, where, "/", ec);
+    impl_->ws.async_handshake(res, where, "/", [&ec](beast::error_code e) { ec = e; });
+    impl_->ioc.run();
+    impl_->ioc.restart();
     if (ec) {
       if (res.result_int() == 401)
         throw Error("policy server at " + where + " refused the handshake (401): missing or wrong API key; pass the "

@@ -1,0 +1,45 @@
+#pragma once
+// One connection's episode stream on the policy server: its own memory, context frames and call counter over the
+// one shared model (the weights are not copied). Frames arrive decoded (serve/wire); this class turns them into
+// Policy calls and the reply.
+//
+//   ServedEpisode episode(prototype);                  // a loaded Policy; its model is shared
+//   wire::PolicyReply r = episode.handle(message);     // reset / history frames / observe or infer
+//
+// Not thread-safe: the server calls it only from its model thread (serve/model_worker.h).
+#include <cstdint>
+#include <string>
+
+#include "memoryvam/policy/policy.h"
+#include "memoryvam/serve/wire/observation_message.h"
+#include "memoryvam/serve/wire/reply_message.h"
+
+namespace mvam::serve {
+
+/// What a client must know before its first step, read from the loaded policy; `limits` are the server's.
+wire::ServerMetadata describe_policy(policy::Policy& policy, const wire::WireLimits& limits);
+/// The image size and state size frames are validated against.
+wire::ObservationSpec observation_spec(const policy::Policy& policy);
+
+class ServedEpisode {
+ public:
+  /// A fresh episode (reset(1)) over `prototype`'s model, processor and runtime config.
+  explicit ServedEpisode(policy::Policy& prototype);
+
+  /// Handles one decoded frame in order: reset (if asked) → every history frame observed, oldest first → the
+  /// frame observed ("infer": false) or planned on ("infer": true). Throws mvam::Error for an unknown instruction
+  /// before any frame reaches the memory.
+  wire::PolicyReply handle(const wire::ObservationMessage& message);
+
+  /// Frames seen since the episode began.
+  int64_t step() const { return policy_.steps_seen(); }
+
+ private:
+  void reset();
+
+  policy::Policy policy_;
+  double completion_ = 0.0;
+  std::string stop_reason_ = "running";
+};
+
+}  // namespace mvam::serve
