@@ -17,6 +17,8 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev
   # policy server (Boost.Beast / Asio, msgpack codec) and its Python client and tests (websockets 10.x asyncio API)
   libboost-dev libmsgpack-cxx-dev python3-websockets python3-msgpack
+  # fuzzing the server's decoders (scripts/fuzz_serve_wire.sh)
+  clang-14 libfuzzer-14-dev
   # reference scripts (Debian's /usr/bin/python3)
   python3 python3-numpy python3-h5py python3-torch
 )

@@ -32,17 +32,19 @@ std::string read_file(const std::string& path) {
 
 // Starts `memoryvam ARGS...` with stdout and stderr into `log`; returns the pid.
 pid_t spawn(const std::vector<std::string>& args, const std::string& log) {
+  // Everything allocated before fork(): this process has libtorch's threads, so the child may only exec.
+  std::vector<char*> argv{const_cast<char*>(MVAM_CLI)};
+  for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+  argv.push_back(nullptr);
+  const int fd = open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
   const pid_t pid = fork();
   if (pid == 0) {
-    const int fd = open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
     dup2(fd, 1);
     dup2(fd, 2);
-    std::vector<char*> argv{const_cast<char*>(MVAM_CLI)};
-    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-    argv.push_back(nullptr);
     execv(MVAM_CLI, argv.data());
     _exit(127);
   }
+  close(fd);
   return pid;
 }
 

@@ -43,7 +43,7 @@ struct WireLimits {
   /// Largest side of observation/wrist_image (the main image must match the policy exactly).
   int64_t max_image_side = 4096;
   /// Nesting depth, map entries and array entries msgpack may create while parsing.
-  size_t max_depth = 8, max_map_entries = 256, max_array_entries = 1u << 16;
+  size_t max_depth = 8, max_map_entries = 256, max_array_entries = 1024;
 };
 
 /// What the served policy takes (the metadata's image size and state size).
