@@ -38,11 +38,12 @@ mvam_area(policy DEPS backbone)
 mvam_area(data DEPS core LIBS mvam::hdf5)
 mvam_area(sim NO_PCH DEPS core LIBS mujoco::mujoco mvam::gl mvam::av PNG::PNG)
 mvam_area(train DEPS policy data)
-mvam_area(eval DEPS train sim nn mvam::plot)
 # serve: the wire codec and the client library are libtorch-free libraries of their own, so a robot process links
 # them without libtorch; the server itself is the area library over policy.
+# eval's served rollouts (the example robot loop) use the client.
 mvam_torch_free_library(mvam_serve_wire serve/wire LIBS msgpackc-cxx Boost::headers)
 mvam_torch_free_library(mvam_serve_client serve/client LIBS mvam_serve_wire)
+mvam_area(eval DEPS train sim nn mvam::plot mvam_serve_client)
 mvam_area(serve DEPS policy mvam_serve_client)
 
 # The one library target users link: every area that has sources.

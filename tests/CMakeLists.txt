@@ -44,15 +44,30 @@ if(TARGET memoryvam_cli)
       WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} PROPERTIES LABELS "unit;cli")
 endif()
 
-# The policy server end to end (tests/serve_e2e/): the built `memoryvam serve` driven by scripts/policy_client.py.
+# The policy server end to end (tests/serve_e2e/): the built `memoryvam serve` driven by scripts/policy_client.py,
+# and membench episodes through an in-process server against eval::run_rollouts (links eval and serve together).
 if(TARGET memoryvam_cli AND TARGET mvam_serve)
-  add_executable(mvam_test_serve_e2e ${CMAKE_CURRENT_SOURCE_DIR}/serve_e2e/serve_e2e_test.cpp)
+  file(GLOB serve_e2e_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/serve_e2e/*_test.cpp)
+  add_executable(mvam_test_serve_e2e ${serve_e2e_srcs})
   target_include_directories(mvam_test_serve_e2e PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-  target_link_libraries(mvam_test_serve_e2e PRIVATE mvam_policy GTest::gtest GTest::gtest_main)
+  target_link_libraries(mvam_test_serve_e2e PRIVATE mvam_eval mvam_serve GTest::gtest GTest::gtest_main)
   target_compile_definitions(mvam_test_serve_e2e PRIVATE MVAM_CLI="$<TARGET_FILE:memoryvam_cli>"
                                                           MVAM_PYTHON="/usr/bin/python3")
   mvam_use_pch(mvam_test_serve_e2e)
   add_dependencies(mvam_test_serve_e2e memoryvam_cli)
   gtest_discover_tests(mvam_test_serve_e2e DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
       WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} PROPERTIES LABELS "unit;serve" TIMEOUT 300)
+endif()
+
+# The serve wire codec without libtorch (tests/serve_wire/): built with no precompiled header and linked against the
+# client library alone, so this program is also the check that a robot process can use them without libtorch.
+if(TARGET mvam_serve_client)
+  add_executable(mvam_test_serve_wire ${CMAKE_CURRENT_SOURCE_DIR}/serve_wire/wire_test.cpp)
+  target_include_directories(mvam_test_serve_wire PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_link_libraries(mvam_test_serve_wire PRIVATE mvam_serve_client GTest::gtest GTest::gtest_main)
+  target_compile_definitions(mvam_test_serve_wire PRIVATE MVAM_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
+                                                          MVAM_PYTHON="/usr/bin/python3"
+                                                          MVAM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  gtest_discover_tests(mvam_test_serve_wire DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
+      WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} PROPERTIES LABELS "unit;serve")
 endif()

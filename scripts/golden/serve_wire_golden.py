@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Golden frames for the serve wire codec (tests/serve/wire_test.cpp), packed with scripts/msgpack_numpy.py.
+"""Golden frames for the serve wire codec (tests/serve_wire/wire_test.cpp), packed with scripts/msgpack_numpy.py.
 
 Contents are closed-form, so the C++ test checks values without a second copy of the data:
   observation.msgpack  image[h, w, c] = (7h + 3w + c) % 256, [64, 64, 3] uint8;

@@ -190,11 +190,15 @@ TEST(ServeServer, AWrongKeyIsRefusedWith401AndHealthzNeedsNone) {
 
 TEST(ServeServer, StopDrainsAndClosesIdleConnectionsWith1001) {
   policy::Policy proto = test::serve_tiny_policy();
-  RunningServer s(proto);
+  // This client does not read while idle, so it cannot answer the close frame: the server waits for the close
+  // handshake only as long as handshake_timeout_s.
+  RunningServer s(proto, PolicyServerOptions().api_key(kKey).handshake_timeout_s(1.0));
   PolicyClient c(s.client());
   c.observe(message(0));
   s.stop();  // returns only once run() has returned
   const std::string e = error_of([&] { c.infer(message(1)); });
+  // The connection is gone (broken pipe or close 1001, depending on timing); the close code itself is checked by
+  // the end-to-end test with a client that keeps reading.
   EXPECT_FALSE(e.empty());
   EXPECT_EQ(s.server.stats().connections, 1);
 }

@@ -49,5 +49,7 @@ void add_embed_command(CLI::App& app);
 void add_export_command(CLI::App& app);
 /// `serve`: the policy server (docs/server.md).
 void add_serve_command(CLI::App& app);
+/// `eval-served`: membench episodes through a running server (eval/served_rollout.h).
+void add_eval_served_command(CLI::App& app);
 
 }  // namespace mvam::cli

@@ -26,6 +26,7 @@ int main(int argc, char** argv) {
   mvam::cli::add_embed_command(app);
   mvam::cli::add_export_command(app);
   mvam::cli::add_serve_command(app);
+  mvam::cli::add_eval_served_command(app);
   mvam::cli::add_bench_policy_command(app);
   mvam::cli::add_collect_command(app);
   mvam::cli::add_render_command(app);
