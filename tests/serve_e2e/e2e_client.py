@@ -102,8 +102,16 @@ async def main(port, key, prompt):
         check(False, "unknown instruction should fail")
     except PolicyServerError as e:
         check(e.close_code == 1011 and "unknown instruction" in str(e), f"an unknown instruction is named ({e})")
+    # Clients killed mid-request (TCP reset while their plan is computed) free their episode; nothing else notices.
+    for _ in range(3):
+        k = await websockets.connect(uri, extra_headers={"Authorization": f"Api-Key {key}"}, compression=None)
+        await k.recv()
+        await k.send(msgpack_numpy.packb({**obs(0, prompt), "infer": True}))
+        k.transport.abort()
+    await asyncio.sleep(0.5)
     r3 = await a.infer(obs(3, prompt))
-    check(r3["step"] == 4 and r3["actions"].shape == (8, 7), "the other connection keeps working after the errors")
+    check(r3["step"] == 4 and r3["actions"].shape == (8, 7),
+          "the other connection keeps working after the errors and the killed clients")
     d = await PolicyClient(uri, key).connect()
     check((await d.infer(obs(0, prompt)))["step"] == 1, "new connections are still accepted")
     for client in (a, c, d):
