@@ -54,7 +54,9 @@ wire::ServerMetadata describe_policy(policy::Policy& policy, const wire::WireLim
   m.image_keys = {wire::keys::kImage};
   m.instructions = policy.processor().instructions();
   m.has_memory = policy.model()->has_memory();
-  m.needs_every_frame = m.has_memory;
+  // Even without memory the backbone's context is the r most recent observed frames (at policy.frame_stride), so
+  // skipped frames would change what it sees.
+  m.needs_every_frame = true;
   m.variant = memory::to_string(policy.model()->memory_config.variant);
   m.backbone = policy.model()->kind;
   m.max_history_frames = limits.max_history_frames;

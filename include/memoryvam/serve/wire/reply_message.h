@@ -22,7 +22,7 @@ namespace mvam::serve::wire {
 struct ServerMetadata {
   std::string policy = "memoryvam";
   int64_t protocol = 1;
-  /// A memory policy must see every frame: send "infer": false frames or history stacks between replans.
+  /// The policy must see every frame (memory and context): send "infer": false frames or history stacks between replans.
   bool needs_every_frame = true;
   int64_t action_horizon = 0, action_dim = 0, replan_every = 1, max_steps = 0;
   double tau = 0.5;
