@@ -213,3 +213,21 @@ TEST(ServeServer, NonLoopbackNeedsAllowRemote) {
   EXPECT_FALSE(is_loopback_host("0.0.0.0"));
   EXPECT_FALSE(is_loopback_host("10.0.0.1"));
 }
+
+TEST(ServeServer, IdleConnectionsAndOversizedFramesAreClosed) {
+  policy::Policy proto = test::serve_tiny_policy();
+  wire::WireLimits limits;
+  limits.max_message_bytes = 4096;  // an observation frame is ~12 kB
+  RunningServer s(proto, PolicyServerOptions().api_key(kKey).idle_timeout_s(0.5).handshake_timeout_s(1.0).limits(limits));
+  {
+    PolicyClient big(s.client());
+    const std::string e = error_of([&] { big.infer(message(0)); });
+    EXPECT_NE(e.find("1009"), std::string::npos) << e;  // the WebSocket layer's "message too big"
+  }
+  PolicyClient idle(s.client());
+  std::this_thread::sleep_for(std::chrono::milliseconds(2000));
+  EXPECT_FALSE(error_of([&] { idle.reset(); }).empty());
+  // The server itself is fine.
+  PolicyClient fresh(s.client());
+  EXPECT_EQ(fresh.reset().step, 0);
+}
