@@ -222,7 +222,10 @@ TEST(ServeServer, IdleConnectionsAndOversizedFramesAreClosed) {
   {
     PolicyClient big(s.client());
     const std::string e = error_of([&] { big.infer(message(0)); });
-    EXPECT_NE(e.find("1009"), std::string::npos) << e;  // the WebSocket layer's "message too big"
+    // The WebSocket layer closes with 1009 (message too big) as soon as the frame header announces the size, so
+    // the client sees either that close code or a broken pipe while it is still writing the frame.
+    EXPECT_TRUE(e.find("close code 1009") != std::string::npos || e.find("sending the frame failed") != std::string::npos)
+        << e;
   }
   PolicyClient idle(s.client());
   std::this_thread::sleep_for(std::chrono::milliseconds(2000));
