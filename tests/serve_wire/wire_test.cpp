@@ -13,6 +13,7 @@
 #include <msgpack.hpp>
 
 #include "memoryvam/core/error.h"
+#include "memoryvam/serve/client/policy_client.h"
 #include "memoryvam/serve/wire/msgpack_numpy.h"
 #include "memoryvam/serve/wire/observation_message.h"
 #include "memoryvam/serve/wire/reply_message.h"
@@ -294,4 +295,17 @@ TEST(ServeWire, RepliesUnpackAsNumpyArraysWithOpenpisUnpacker) {
   while (size_t n = fread(buf.data(), 1, buf.size(), p)) out.append(buf.data(), n);
   EXPECT_EQ(pclose(p), 0) << out;
   EXPECT_NEAR(std::stod(out), 0.25 * 55 * 56 / 2, 1e-6) << out;
+}
+
+TEST(ServeWire, TheClientLibraryLinksWithoutLibtorchAndNamesAnAbsentServer) {
+  // This program is built without libtorch: the client header and library must not need it.
+  mvam::serve::PolicyClientOptions o;
+  o.port = 1;  // nothing listens on port 1
+  o.timeout_s = 5;
+  try {
+    mvam::serve::PolicyClient client(o);
+    FAIL() << "expected an error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("cannot connect to the policy server at 127.0.0.1:1"), std::string::npos) << e.what();
+  }
 }
