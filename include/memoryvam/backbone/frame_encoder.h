@@ -63,7 +63,8 @@ class RandomConvFrameEncoder : public FrameEncoder {
   at::Tensor w1_, b1_, w2_, b2_, proj_;
 };
 
-/// Builds the encoder [frame_encoder] names (kind "random_conv": dim, seed, input_size, channels, grid, rms).
+/// Builds the encoder [frame_encoder] names: kind "random_conv" (dim, seed, input_size, channels, grid, rms; dim
+/// must equal history.d_clip) or "clip" (weights, num_heads, normalize; every size from the file, clip_encoders.h).
 std::shared_ptr<FrameEncoder> make_frame_encoder(const core::Config& cfg);
 
 }  // namespace mvam::backbone

@@ -70,7 +70,8 @@ class HashTextEncoder : public TextEncoder {
   at::Tensor pool_proj_;
 };
 
-/// Builds the encoder [text_encoder] names (kind "hash": token_dim, pooled_dim, max_length, seed).
+/// Builds the encoder [text_encoder] names: kind "hash" (token_dim, pooled_dim, max_length, seed) or "clip"
+/// (weights, vocab, merges, num_heads; the file's widths must equal token_dim / pooled_dim / max_length).
 std::shared_ptr<TextEncoder> make_text_encoder(const core::Config& cfg);
 
 }  // namespace mvam::backbone
