@@ -1,4 +1,5 @@
 // Autoencoder, embedding cache, Stage 1 and Stage 2 on the tiny preset and a synthetic two-task dataset.
+#include <csignal>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -11,6 +12,7 @@
 #include "memoryvam/core/checkpoint.h"
 #include "memoryvam/core/config.h"
 #include "memoryvam/core/error.h"
+#include "memoryvam/core/interrupt.h"
 #include "memoryvam/core/module_io.h"
 #include "memoryvam/core/safetensors.h"
 #include "memoryvam/core/seed.h"
@@ -357,6 +359,35 @@ TEST_F(TrainStages, WrongPhaseCheckpointsAreRefusedByTheirMetadata) {
   EXPECT_FALSE(std::filesystem::exists(dir_->file("s2_from_ae")));
   const std::string pol = message([&] { policy::Policy::load(*ae_ckpt); });
   EXPECT_NE(pol.find("needs a stage2 checkpoint"), std::string::npos) << pol;
+}
+
+// Kill-and-resume beyond Stage 1: a stop signal during the first step keeps step 1; rerunning the same command
+// resumes there and every later loss equals the uninterrupted run's, bit for bit (autoencoder and Stage 2).
+TEST_F(TrainStages, AutoencoderAndStage2ResumeBitExactlyAfterAStopSignal) {
+  auto stopped_then_resumed = [](const std::function<TrainSummary()>& run) {
+    core::request_stop_for_test(SIGTERM);
+    EXPECT_THROW(run(), core::Interrupted);
+    core::request_stop_for_test(0);
+    return run();
+  };
+  RunBudget b;
+  const auto ae_full = run_autoencoder_training(cfg(), files_, dir_->file("ae_full"), b).summary;
+  const auto ae_rest =
+      stopped_then_resumed([&] { return run_autoencoder_training(cfg(), files_, dir_->file("ae_stop"), b).summary; });
+  ASSERT_EQ(ae_rest.start_step, 1);
+  ASSERT_EQ(ae_rest.losses.size() + 1, ae_full.losses.size());
+  for (size_t i = 0; i < ae_rest.losses.size(); ++i)
+    EXPECT_EQ(ae_rest.losses[i], ae_full.losses[i + 1]) << "autoencoder step " << i + 2;
+
+  const std::string s1 = dir_->file("s1_for_resume");
+  run_stage1(cfg(), files_, ae_, s1, {});
+  const std::string ckpt = resolve_stage1_checkpoint(s1, cfg());
+  const auto s2_full = run_stage2(cfg(), files_, ckpt, dir_->file("s2_full"), {});
+  const auto s2_rest = stopped_then_resumed([&] { return run_stage2(cfg(), files_, ckpt, dir_->file("s2_stop"), {}); });
+  ASSERT_EQ(s2_rest.start_step, 1);
+  ASSERT_EQ(s2_rest.losses.size() + 1, s2_full.losses.size());
+  for (size_t i = 0; i < s2_rest.losses.size(); ++i)
+    EXPECT_EQ(s2_rest.losses[i], s2_full.losses[i + 1]) << "stage 2 step " << i + 2;
 }
 
 // The pipeline loads its data once: Stage 1 and Stage 2 on preloaded data train exactly as from the files, and
