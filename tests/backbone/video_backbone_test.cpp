@@ -82,6 +82,10 @@ TEST(BackboneSlow, SmallPresetTrainingStepTime) {
                 "features batch 1: wall %.1f ms; loss %.3f\n",
                 kind, static_cast<long long>(mvam::core::count_parameters(*bb->module())), static_cast<long long>(b), sec,
                 cpu, feat * 1e3, loss);
-    EXPECT_TRUE(std::isfinite(loss));
+    // Numbers that can be wrong: the sizes docs/backbone.md states (3.25 M / 1.41 M), and an EDM / flow loss near
+    // its value at initialisation (≈ 1 with unit-variance targets; a weighting bug would be orders away).
+    EXPECT_EQ(mvam::core::count_parameters(*bb->module()), std::string(kind) == "unet" ? 3249220 : 1414352) << kind;
+    EXPECT_GT(loss, 0.3) << kind;
+    EXPECT_LT(loss, 3.0) << kind;
   }
 }
