@@ -3,7 +3,7 @@
 
 An independent PyTorch implementation of the structures documented in include/memoryvam/memory/*.h. It draws
 random weights and inputs, runs them, and writes weights + inputs + outputs to
-tests/data/golden/memory/memory_golden.safetensors with a plain safetensors writer (numpy only), which the C++
+tests/data/golden/memory/memory_golden.safetensors with the numpy-only writer in scripts/analysis/safetensors_np.py, which the C++
 parity test (tests/memory/golden_parity_test.cpp) loads and matches to 1e-5.
 
 Run with Debian's interpreter:  /usr/bin/python3 scripts/golden/memory_golden.py
@@ -12,11 +12,14 @@ Key names: "recap.<param>", "recon.<param>", "gate.<param>" (the C++ named_param
 import json
 import math
 import os
-import struct
+import sys
 
 import numpy as np
 import torch
 import torch.nn.functional as F
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "analysis"))
+import safetensors_np  # noqa: E402
 
 torch.manual_seed(1234)
 torch.set_default_dtype(torch.float32)
@@ -173,28 +176,6 @@ def gate_forward(W, vis, G, lang, gmask):
     return linear(F.gelu(linear(h, W, "fc1")), W, "fc2").squeeze(-1)
 
 
-def write_safetensors(path, tensors, metadata):
-    """Plain safetensors writer: u64 header length, JSON header, raw little-endian bytes."""
-    dtypes = {np.float32: "F32", np.int64: "I64", np.bool_: "BOOL"}
-    header, blobs, offset = {}, [], 0
-    for name in sorted(tensors):
-        a = np.ascontiguousarray(tensors[name].detach().numpy())
-        raw = a.astype(a.dtype.newbyteorder("<")).tobytes()
-        header[name] = {"dtype": dtypes[a.dtype.type], "shape": list(a.shape), "data_offsets": [offset, offset + len(raw)]}
-        blobs.append(raw)
-        offset += len(raw)
-    header["__metadata__"] = metadata
-    h = json.dumps(header, separators=(",", ":")).encode()
-    h += b" " * ((8 - len(h) % 8) % 8)
-    tmp = path + ".tmp"
-    with open(tmp, "wb") as f:
-        f.write(struct.pack("<Q", len(h)))
-        f.write(h)
-        for blob in blobs:
-            f.write(blob)
-    os.replace(tmp, path)
-
-
 def main():
     c = CFG
     Wr, Wc, Wg = recap_weights(), recon_weights(), gate_weights()
@@ -239,7 +220,7 @@ def main():
     dst = os.path.join(here, "..", "..", "tests", "data", "golden", "memory")
     os.makedirs(dst, exist_ok=True)
     path = os.path.normpath(os.path.join(dst, "memory_golden.safetensors"))
-    write_safetensors(path, out, {"config": json.dumps(c), "torch": torch.__version__,
+    safetensors_np.save(path, out, {"config": json.dumps(c), "torch": torch.__version__,
                                   "script": "scripts/golden/memory_golden.py"})
     print(f"wrote {path}: {len(out)} tensors; |G| mean {G.abs().mean():.4f}, recon loss {recon_loss:.6f}, "
           f"gate loss {gate_loss:.6f}")

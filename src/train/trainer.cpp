@@ -224,17 +224,13 @@ WarmStartReport warm_start(torch::nn::Module& module, const std::string& checkpo
   if (saved.empty()) throw Error(checkpoint_path + ": no model weights in this file; is it a memoryvam checkpoint?");
   WarmStartReport report;
   auto state = core::module_state(module);
-  torch::NoGradGuard no_grad;
   for (auto& [name, t] : state) {
     auto it = saved.find(name);
     if (it == saved.end()) {
       report.initialised.push_back(name);
       continue;
     }
-    if (it->second.sizes() != t.sizes())
-      throw Error(checkpoint_path + ": '" + name + "' has shape " + c10::str(it->second.sizes()) + " but the model has " +
-                  c10::str(t.sizes()) + "; warm start needs the same widths (check the preset)");
-    core::copy_weight(t, it->second, checkpoint_path, name);  // refuses another dtype instead of casting
+    core::copy_weight(t, it->second, checkpoint_path, name);  // same shape and dtype, or a named error
     report.loaded.push_back(name);
   }
   for (const auto& [name, t] : saved)

@@ -269,63 +269,53 @@ TEST(Hdf5Dataset, H5pyReadsMemoryvamFilesWithLiberoKeys) {
   EXPECT_NE(bad.find("subgoal_progress"), std::string::npos) << bad;
 }
 
-TEST(Hdf5Dataset, FloatImagesAreRefusedNotCast) {
-  test::TempDir dir;
+// Writes the LIBERO fixture, edits it with the h5py statements `edit` (the file is `f`), reads demo `demo` and
+// returns the reader's error ("" when the read succeeded).
+std::string read_error_after_edit(const test::TempDir& dir, const std::string& edit, int64_t demo) {
   const std::string path = dir.file("libero.hdf5");
   int rc = 0;
   std::string out = run_capture(std::string(MVAM_PYTHON) + " scripts/make_libero_fixture.py " + path, &rc);
-  ASSERT_EQ(rc, 0) << out;
-  // The same frames as float32 in [0, 1], as some exporters write them.
-  out = run_capture(std::string(MVAM_PYTHON) + " -c \"import h5py, sys; f = h5py.File(sys.argv[1], 'r+'); "
-                    "g = f['data/demo_0/obs']; x = g['agentview_rgb'][()] / 255.0; del g['agentview_rgb']; "
-                    "g.create_dataset('agentview_rgb', data=x.astype('float32'))\" " + path, &rc);
-  ASSERT_EQ(rc, 0) << out;
+  EXPECT_EQ(rc, 0) << out;
+  out = run_capture(std::string(MVAM_PYTHON) + " -c \"import h5py, sys; f = h5py.File(sys.argv[1], 'r+'); " + edit +
+                        "\" " + path,
+                    &rc);
+  EXPECT_EQ(rc, 0) << out;
   try {
-    DatasetReader(path).read(0);
-    ADD_FAILURE() << "float images were read";
+    DatasetReader(path).read(demo);
   } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("agentview_rgb is stored as float; images must be uint8"), std::string::npos)
-        << e.what();
+    return e.what();
   }
+  return "";
+}
+
+TEST(Hdf5Dataset, FloatImagesAreRefusedNotCast) {
+  // The same frames as float32 in [0, 1], as some exporters write them.
+  test::TempDir dir;
+  const std::string err = read_error_after_edit(
+      dir,
+      "g = f['data/demo_0/obs']; x = g['agentview_rgb'][()] / 255.0; del g['agentview_rgb']; "
+      "g.create_dataset('agentview_rgb', data=x.astype('float32'))",
+      0);
+  EXPECT_NE(err.find("agentview_rgb is stored as float; images must be uint8"), std::string::npos) << err;
 }
 
 TEST(Hdf5Dataset, AnImplausibleDeclaredShapeIsRefusedBeforeAllocating) {
   // Found by scripts/fuzz_readers.sh: an extent read from the file reached the allocator, whose c10 error did not
   // name the file. Here: actions declared [2^40, 7] (HDF5 stores no data for unwritten chunks).
   test::TempDir dir;
-  const std::string path = dir.file("libero.hdf5");
-  int rc = 0;
-  std::string out = run_capture(std::string(MVAM_PYTHON) + " scripts/make_libero_fixture.py " + path, &rc);
-  ASSERT_EQ(rc, 0) << out;
-  out = run_capture(std::string(MVAM_PYTHON) + " -c \"import h5py, sys; f = h5py.File(sys.argv[1], 'r+'); "
-                    "g = f['data/demo_0']; del g['actions']; "
-                    "g.create_dataset('actions', shape=(2**40, 7), dtype='f4', chunks=(1, 7))\" " + path, &rc);
-  ASSERT_EQ(rc, 0) << out;
-  try {
-    DatasetReader(path).read(0);
-    ADD_FAILURE() << "a 2^40-row field was allocated";
-  } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("data/demo_0/actions declares an implausible shape"), std::string::npos)
-        << e.what();
-  }
+  const std::string err = read_error_after_edit(
+      dir,
+      "g = f['data/demo_0']; del g['actions']; "
+      "g.create_dataset('actions', shape=(2**40, 7), dtype='f4', chunks=(1, 7))",
+      0);
+  EXPECT_NE(err.find("data/demo_0/actions declares an implausible shape"), std::string::npos) << err;
 }
 
 TEST(Hdf5Dataset, NaNInARecordedSignalNamesFileFieldAndStep) {
   test::TempDir dir;
-  const std::string path = dir.file("libero.hdf5");
-  int rc = 0;
-  std::string out = run_capture(std::string(MVAM_PYTHON) + " scripts/make_libero_fixture.py " + path, &rc);
-  ASSERT_EQ(rc, 0) << out;
-  out = run_capture(std::string(MVAM_PYTHON) + " -c \"import h5py, sys; f = h5py.File(sys.argv[1], 'r+'); "
-                    "f['data/demo_1/obs/ee_pos'][2, 1] = float('nan')\" " + path, &rc);
-  ASSERT_EQ(rc, 0) << out;
-  try {
-    DatasetReader(path).read(1);
-    ADD_FAILURE() << "NaN was read";
-  } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("data/demo_1/obs/ee_pos holds NaN or infinite values (first at step 2)"),
-              std::string::npos) << e.what();
-  }
+  const std::string err = read_error_after_edit(dir, "f['data/demo_1/obs/ee_pos'][2, 1] = float('nan')", 1);
+  EXPECT_NE(err.find("data/demo_1/obs/ee_pos holds NaN or infinite values (first at step 2)"), std::string::npos)
+      << err;
 }
 
 TEST(Hdf5Dataset, NonRegularFilesAreRefusedWithoutReading) {
