@@ -7,11 +7,14 @@
 #include <c10/util/Exception.h>
 
 #include "commands.h"
+#include "memoryvam/core/allocator.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/interrupt.h"
 #include "memoryvam/core/log.h"
 
 int main(int argc, char** argv) {
+  // Before any tensor exists: freed tensor memory stays in the process (allocator.h says why).
+  mvam::core::configure_allocator();
   mvam::core::init_logging();
   mvam::core::install_stop_handlers();
   CLI::App app{"memoryvam: episodic memory for video-world-model robot policies"};
