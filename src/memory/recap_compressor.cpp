@@ -8,6 +8,7 @@
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
 #include "memoryvam/nn/embedding.h"
+#include "memoryvam/nn/joint_attention.h"
 
 namespace mvam::memory {
 
@@ -39,17 +40,13 @@ at::Tensor PerceiverBlockImpl::forward(const at::Tensor& latents, const nn::KeyV
                                        const at::Tensor& media_mask) {
   const int64_t B = latents.size(0), K = latents.size(1);
   check_shape(latents, {B, -1, options.dim()}, "recap latents");
-  // Keys/values: normalised media tokens followed by the normalised latents themselves.
+  if (media_mask.defined()) check_shape(media_mask, {B, media.k.size(2)}, "recap media mask");
+  // Keys/values: the normalised media tokens and the normalised latents themselves, attended jointly.
   const at::Tensor ln = norm_latents(latents);
-  const nn::KeyValue own = attn->project_kv(ln);
-  const nn::KeyValue kv{torch::cat({media.k, own.k}, 2), torch::cat({media.v, own.v}, 2)};
-  at::Tensor mask;
-  if (media_mask.defined()) {
-    check_shape(media_mask, {B, media.k.size(2)}, "recap media mask");
-    mask = torch::cat({media_mask.to(torch::kBool), torch::ones({B, K}, media_mask.options().dtype(torch::kBool))}, 1);
-  }
-  // Residual attention, then residual pre-norm FFN.
-  at::Tensor x = latents + attn->attend(ln, kv, mask);
+  const at::Tensor q = attn->split_heads(attn->to_q(ln));                                   // [B, H, K, dh]
+  const at::Tensor o = nn::joint_attention(q, media, media_mask, attn->project_kv(ln));     // [B, H, K, dh]
+  // Residual attention (heads merged back to [B, K, H·dh]), then residual pre-norm FFN.
+  at::Tensor x = latents + attn->to_out(o.transpose(1, 2).reshape({B, K, o.size(1) * o.size(3)}));
   return x + ff(x);
 }
 
