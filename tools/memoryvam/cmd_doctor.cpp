@@ -7,6 +7,7 @@
 #include "memoryvam/backbone/clip_encoders.h"
 #include "memoryvam/core/allocator.h"
 #include "memoryvam/core/error.h"
+#include "memoryvam/core/matmul_peak.h"
 #include "memoryvam/core/system_info.h"
 #include "memoryvam/data/hdf5_dataset.h"
 #include "memoryvam/sim/env.h"
@@ -28,6 +29,9 @@ void add_doctor_command(CLI::App& app) {
     if (!s.blas.details.empty()) row("BLAS config", s.blas.details);
     if (s.blas.threads) row("BLAS threads", std::to_string(s.blas.threads));
     row("torch threads", fmt::format("intra-op {}, inter-op {}", s.intra_op_threads, s.inter_op_threads));
+    const auto peak = core::measure_matmul_peak();
+    row("matmul", fmt::format("{:.1f} GFLOP/s ({}² float32, measured now; the benchmarks' yardstick)", peak.gflops,
+                              peak.size));
     row("heap", core::allocator_settings().describe());
     row("HDF5", data::hdf5_version());
     row("CUDA", s.cuda_available ? fmt::format("available, {} device(s)", s.cuda_devices) : "not available (CPU only)");

@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "commands.h"
+#include "memoryvam/core/matmul_peak.h"
 #include "memoryvam/core/atomic_file.h"
 #include "memoryvam/core/log.h"
 #include "memoryvam/train/autoencoder_trainer.h"
@@ -81,16 +82,18 @@ void add_train_command(CLI::App& app) {
       budget.count_flops = *flops;
       auto r = train::run_stage1(a->config(), train::expand_dataset_paths(a->data), *ae, a->out, budget);
       std::printf("stage1: memoryless %s\nstage1: final %s\n", r.memoryless_checkpoint.c_str(), r.final_checkpoint.c_str());
-      // Throughput of the steps this invocation took, and what share of a 140 GFLOP/s BLAS peak that is.
-      auto report = [](const char* phase, const train::TrainSummary& s, const train::StepFlops& f, int64_t batch) {
+      // Throughput of the steps this invocation took, and what share of this machine's matmul rate that is.
+      const double peak = *flops ? core::measure_matmul_peak().gflops : 0.0;
+      auto report = [peak](const char* phase, const train::TrainSummary& s, const train::StepFlops& f, int64_t batch) {
         if (s.losses.empty()) return;
         const double steps_per_s = static_cast<double>(s.losses.size()) / s.seconds;
         std::printf("stage1 %s: %zu steps in %.1f s, %.2f samples/s", phase, s.losses.size(), s.seconds,
                     s.samples_per_second);
         if (f.step > 0)
-          std::printf(", %.3f GFLOP/step (forward %.3f, feature pass %.3f), %.2f GFLOP/s = %.1f%% of 140 GFLOP/s",
+          std::printf(", %.3f GFLOP/step (forward %.3f, feature pass %.3f), %.2f GFLOP/s = %.1f%% of the %.0f GFLOP/s "
+                      "measured for a 1024² matmul",
                       f.step / 1e9, f.forward / 1e9, f.feature_pass / 1e9, f.step * steps_per_s / 1e9,
-                      100.0 * f.step * steps_per_s / 140e9);
+                      100.0 * f.step * steps_per_s / (peak * 1e9), peak);
         std::printf(" (batch %lld)\n", static_cast<long long>(batch));
       };
       const int64_t batch = train::Stage1Options::from(a->config()).batch_size;

@@ -1,0 +1,18 @@
+#pragma once
+// The machine's achievable matmul rate, measured in this process: the yardstick the benchmarks print their
+// GFLOP/s against (a number quoted from elsewhere would hide a slow BLAS, a loaded machine or thread settings).
+//
+//   const auto peak = mvam::core::measure_matmul_peak();   // e.g. {1024, 131.2 GFLOP/s}
+#include <cstdint>
+
+namespace mvam::core {
+
+struct MatmulPeak {
+  int64_t size = 0;      ///< n of the n×n by n×n float32 product
+  double gflops = 0;     ///< 2n³ / median time
+};
+
+/// Median rate of `repeats` n×n float32 matmuls after one warm-up, with libtorch's and BLAS's current threads.
+MatmulPeak measure_matmul_peak(int64_t n = 1024, int repeats = 10);
+
+}  // namespace mvam::core

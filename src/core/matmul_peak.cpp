@@ -1,0 +1,28 @@
+#include "memoryvam/core/matmul_peak.h"
+
+#include <algorithm>
+#include <chrono>
+#include <vector>
+
+#include <torch/torch.h>
+
+#include "memoryvam/core/error.h"
+
+namespace mvam::core {
+
+MatmulPeak measure_matmul_peak(int64_t n, int repeats) {
+  if (n < 1 || repeats < 1) throw Error("measure_matmul_peak: n and repeats must be positive");
+  torch::NoGradGuard no_grad;
+  const at::Tensor a = torch::randn({n, n}), b = torch::randn({n, n});
+  at::Tensor c = torch::mm(a, b);  // warm-up: BLAS threads started, buffers allocated
+  std::vector<double> seconds;
+  for (int r = 0; r < repeats; ++r) {
+    const auto t0 = std::chrono::steady_clock::now();
+    at::mm_out(c, a, b);
+    seconds.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+  }
+  std::sort(seconds.begin(), seconds.end());
+  return {n, 2.0 * static_cast<double>(n) * n * n / seconds[seconds.size() / 2] / 1e9};
+}
+
+}  // namespace mvam::core
