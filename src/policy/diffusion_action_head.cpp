@@ -99,7 +99,18 @@ at::Tensor AdaLNDecoderLayerImpl::forward(const at::Tensor& x, const at::Tensor&
                                           const at::Tensor& mask) {
   check_shape(x, {-1, -1, dim}, "decoder layer input [B, H_a, D]");
   check_shape(cond, {x.size(0), dim}, "decoder layer condition [B, D]");
-  const auto m = modulation(cond);  // shift, scale, gate for self-attention, cross-attention, FFN
+  return forward_modulated(x, modulation(cond), context, mask);
+}
+
+at::Tensor AdaLNDecoderLayerImpl::forward_modulated(const at::Tensor& x, const std::vector<at::Tensor>& m,
+                                                    const nn::KeyValue& context, const at::Tensor& mask) {
+  check_shape(x, {-1, -1, dim}, "decoder layer input [B, H_a, D]");
+  if (m.size() != 9) throw Error("decoder layer: expected 9 modulation chunks, got " + std::to_string(m.size()));
+  for (const auto& t : m)
+    if (t.dim() != 2 || t.size(1) != dim || (t.size(0) != x.size(0) && t.size(0) != 1))
+      throw Error("decoder layer modulation: shape " + c10::str(t.sizes()) + ", expected [B, D] or [1, D], D = " +
+                  std::to_string(dim));
+  // m: shift, scale, gate for self-attention, cross-attention, FFN.
   auto gate = [](const at::Tensor& g) { return g.unsqueeze(1); };
   at::Tensor h = x + gate(m[2]) * self_attn(nn::modulate(layer_norm_plain(x), m[0], m[1]));
   h = h + gate(m[5]) * cross->attend(nn::modulate(layer_norm_plain(h), m[3], m[4]), context, mask);
@@ -187,21 +198,42 @@ EncodedContext DiffusionActionHeadImpl::encode(const ActionCondition& cond) {
 
 at::Tensor DiffusionActionHeadImpl::network(const at::Tensor& x_in, const at::Tensor& c_noise,
                                             const EncodedContext& ctx) {
-  check_shape(x_in, {-1, options.horizon(), options.action_dim()}, "action head input [B, H_a, d_a]");
   check_shape(c_noise, {x_in.size(0)}, "action head c_noise [B]");
-  if (ctx.kv.size() != decoder->size()) throw Error("action head: context was not produced by encode()");
+  return network_modulated(x_in, modulations(c_noise), ctx);
+}
+
+std::vector<std::vector<at::Tensor>> DiffusionActionHeadImpl::modulations(const at::Tensor& c_noise) {
+  check_dim(c_noise, 1, "action head c_noise [n]");
+  const at::Tensor cond = noise_embedding(c_noise * kNoiseEmbeddingScale);  // [n, D]
+  std::vector<std::vector<at::Tensor>> m;
+  for (const auto& layer : *decoder) m.push_back(layer->as<AdaLNDecoderLayer>()->modulation(cond));
+  return m;
+}
+
+at::Tensor DiffusionActionHeadImpl::network_modulated(const at::Tensor& x_in,
+                                                      const std::vector<std::vector<at::Tensor>>& m,
+                                                      const EncodedContext& ctx) {
+  check_shape(x_in, {-1, options.horizon(), options.action_dim()}, "action head input [B, H_a, d_a]");
+  if (ctx.kv.size() != decoder->size() || m.size() != decoder->size())
+    throw Error("action head: context or modulations were not produced by encode() / modulations()");
   at::Tensor h = action_in(x_in) + action_pos;
-  const at::Tensor cond = noise_embedding(c_noise * kNoiseEmbeddingScale);
   for (size_t i = 0; i < decoder->size(); ++i)
-    h = decoder[i]->as<AdaLNDecoderLayer>()->forward(h, cond, ctx.kv[i], ctx.mask);
+    h = decoder[i]->as<AdaLNDecoderLayer>()->forward_modulated(h, m[i], ctx.kv[i], ctx.mask);
   return action_out(out_norm(h));
 }
 
 at::Tensor DiffusionActionHeadImpl::denoise(const at::Tensor& x, const at::Tensor& sigma, const EncodedContext& ctx) {
   check_shape(sigma, {x.size(0)}, "action head sigma [B]");
+  const auto c = diffusion::EdmPreconditioning(options.sigma_data()).coefficients(sigma.to(x.dtype()));
+  return denoise_modulated(x, sigma, modulations(c.noise), ctx);
+}
+
+at::Tensor DiffusionActionHeadImpl::denoise_modulated(const at::Tensor& x, const at::Tensor& sigma,
+                                                      const std::vector<std::vector<at::Tensor>>& m,
+                                                      const EncodedContext& ctx) {
   const diffusion::EdmPreconditioning pre(options.sigma_data());
   const auto c = pre.coefficients(sigma.to(x.dtype()));
-  return pre.combine(x, network(diffusion::expand_like(c.in, x) * x, c.noise, ctx), sigma.to(x.dtype()));
+  return pre.combine(x, network_modulated(diffusion::expand_like(c.in, x) * x, m, ctx), sigma.to(x.dtype()));
 }
 
 ActionLoss DiffusionActionHeadImpl::loss(const at::Tensor& clean, const ActionCondition& cond,
@@ -233,9 +265,19 @@ at::Tensor DiffusionActionHeadImpl::sample_from(const ActionCondition& cond, con
   const at::Tensor sigmas = diffusion::exponential_sigmas(options.num_steps(), options.sigma_min(), options.sigma_max());
   const auto s = sigmas.accessor<float, 1>();
   at::Tensor x = noise.to(cond.language.device()) * s[0];
-  for (int64_t i = 0; i + 1 < sigmas.size(0); ++i) {
+  // Every row shares σ at a step, so the noise conditioning of all steps is one batched pass ([steps, D] per
+  // modulation chunk) instead of an embedding and a modulation GEMM per step and layer; step i reads row i.
+  const int64_t steps = sigmas.size(0) - 1;
+  const auto all = modulations(
+      diffusion::EdmPreconditioning(options.sigma_data()).coefficients(sigmas.narrow(0, 0, steps).to(x.device())).noise);
+  for (int64_t i = 0; i < steps; ++i) {
+    std::vector<std::vector<at::Tensor>> m_i;
+    for (const auto& layer : all) {
+      m_i.emplace_back();
+      for (const auto& chunk : layer) m_i.back().push_back(chunk.narrow(0, i, 1));
+    }
     const at::Tensor sigma = torch::full({x.size(0)}, s[i], x.options());
-    x = diffusion::ddim_step(x, denoise(x, sigma, ctx), s[i], s[i + 1]);
+    x = diffusion::ddim_step(x, denoise_modulated(x, sigma, m_i, ctx), s[i], s[i + 1]);
   }
   return x;
 }

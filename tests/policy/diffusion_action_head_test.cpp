@@ -210,3 +210,25 @@ TEST(DiffusionActionHead, NoiseSamplesEqualTheLossOnRepeatedRows) {
   EXPECT_NEAR(shared.loss.item<double>(), repeated.loss.item<double>(), 1e-5);
   EXPECT_THROW(head->loss(actions, cond, g1, 0), Error);
 }
+
+TEST(DiffusionActionHead, BatchedStepConditioningEqualsDenoisingStepByStep) {
+  // sample_from computes every step's adaLN modulation in one pass; the reference runs denoise() per step.
+  DiffusionActionHead head(tiny_options().num_dec_layers(2).num_steps(6));
+  randomise(*head, 17);
+  torch::NoGradGuard no_grad;
+  const ActionCondition cond = random_condition(3);
+  const at::Tensor noise = torch::randn({3, 8, 7});
+  const EncodedContext ctx = head->encode(cond);
+  const at::Tensor sigmas = diffusion::exponential_sigmas(6, head->options.sigma_min(), head->options.sigma_max());
+  at::Tensor x = noise * sigmas[0].item<double>();
+  for (int64_t i = 0; i + 1 < sigmas.size(0); ++i) {
+    const double s = sigmas[i].item<double>(), s_next = sigmas[i + 1].item<double>();
+    x = diffusion::ddim_step(x, head->denoise(x, torch::full({3}, s), ctx), s, s_next);
+  }
+  const at::Tensor fast = head->sample_from(cond, noise);
+  EXPECT_TRUE(test::all_close(fast, x, 1e-5, 1e-5));
+  // Rows stay independent: the first row alone gives its own actions.
+  const ActionCondition first{cond.language.narrow(0, 0, 1), cond.obs.narrow(0, 0, 1), cond.memory.narrow(0, 0, 1),
+                              cond.memory_mask.narrow(0, 0, 1), cond.proprio.narrow(0, 0, 1)};
+  EXPECT_TRUE(test::all_close(head->sample_from(first, noise.narrow(0, 0, 1)), fast.narrow(0, 0, 1), 1e-5, 1e-5));
+}

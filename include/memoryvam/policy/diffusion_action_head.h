@@ -124,6 +124,9 @@ class AdaLNDecoderLayerImpl : public torch::nn::Cloneable<AdaLNDecoderLayerImpl>
   /// x [B, H_a, D], cond [B, D], context K/V from cross->project_kv([B, M, Dc]), mask [B, M] → [B, H_a, D].
   at::Tensor forward(const at::Tensor& x, const at::Tensor& cond, const nn::KeyValue& context,
                      const at::Tensor& mask);
+  /// The same with modulation(cond) already computed: 9 chunks of [B, D], or of [1, D] shared by every row.
+  at::Tensor forward_modulated(const at::Tensor& x, const std::vector<at::Tensor>& m, const nn::KeyValue& context,
+                               const at::Tensor& mask);
 
   int64_t dim, context_dim, num_heads, head_dim, ffn_mult;
   nn::AdaLNModulation modulation{nullptr};  ///< 9 chunks: shift/scale/gate × (self, cross, ffn)
@@ -143,6 +146,13 @@ class DiffusionActionHeadImpl : public torch::nn::Cloneable<DiffusionActionHeadI
   at::Tensor network(const at::Tensor& x_in, const at::Tensor& c_noise, const EncodedContext& ctx);
   /// The preconditioned denoiser D(x; σ): x [B, H_a, d_a], sigma [B] → [B, H_a, d_a].
   at::Tensor denoise(const at::Tensor& x, const at::Tensor& sigma, const EncodedContext& ctx);
+  /// Every decoder layer's adaLN modulation for noise levels c_noise [n]: [layer][chunk] of [n, D].
+  std::vector<std::vector<at::Tensor>> modulations(const at::Tensor& c_noise);
+  /// network() and denoise() with the modulations given (chunks [B, D] or [1, D]).
+  at::Tensor network_modulated(const at::Tensor& x_in, const std::vector<std::vector<at::Tensor>>& m,
+                               const EncodedContext& ctx);
+  at::Tensor denoise_modulated(const at::Tensor& x, const at::Tensor& sigma,
+                               const std::vector<std::vector<at::Tensor>>& m, const EncodedContext& ctx);
   /// EDM training loss on clean (normalised) actions [B, H_a, d_a] with σ ~ truncated log-logistic. The context
   /// is encoded once and each chunk is noised noise_samples times (σ and ε per copy; ActionLoss::sigma is
   /// [B·noise_samples], copies of a chunk adjacent).
