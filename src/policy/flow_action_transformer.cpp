@@ -110,10 +110,22 @@ FlowActionTransformerImpl::LayerContexts FlowActionTransformerImpl::prepare(cons
 at::Tensor FlowActionTransformerImpl::velocity(const at::Tensor& x_t, const at::Tensor& t, const LayerContexts& ctx) {
   check_shape(x_t, {-1, options.horizon(), options.action_dim()}, "flow action transformer x_t [B, H_a, d_a]");
   check_shape(t, {x_t.size(0)}, "flow action transformer t [B]");
-  at::Tensor h = action_in(x_t) + action_pos;
   const at::Tensor cond = time_embedding(t * kTimeEmbeddingScale) + ctx.static_cond;
+  std::vector<std::vector<at::Tensor>> m;
+  for (int64_t n = 0; n < options.num_layers(); ++n) m.push_back(layers[n]->as<AdaLNDecoderLayer>()->modulation(cond));
+  return velocity_modulated(x_t, m, ctx);
+}
+
+at::Tensor FlowActionTransformerImpl::velocity_modulated(const at::Tensor& x_t,
+                                                         const std::vector<std::vector<at::Tensor>>& m,
+                                                         const LayerContexts& ctx) {
+  check_shape(x_t, {-1, options.horizon(), options.action_dim()}, "flow action transformer x_t [B, H_a, d_a]");
+  if (static_cast<int64_t>(m.size()) != options.num_layers())
+    throw Error("flow action transformer: expected modulations for " + std::to_string(options.num_layers()) +
+                " layers");
+  at::Tensor h = action_in(x_t) + action_pos;
   for (int64_t n = 0; n < options.num_layers(); ++n)
-    h = layers[n]->as<AdaLNDecoderLayer>()->forward(h, cond, ctx.kv[n], ctx.mask[n]);
+    h = layers[n]->as<AdaLNDecoderLayer>()->forward_modulated(h, m[n], ctx.kv[n], ctx.mask[n]);
   return action_out(out_norm(h));
 }
 
@@ -143,9 +155,29 @@ at::Tensor FlowActionTransformerImpl::sample_from(const FlowCondition& cond, con
   check_shape(noise, {cond.language.size(0), options.horizon(), options.action_dim()},
               "flow initial noise [B, H_a, d_a]");
   const LayerContexts ctx = prepare(cond);
+  // The Euler steps' times are fixed, so every step's conditioning (time embedding + the row's static part) and
+  // adaLN modulation come from one batched pass, [steps·B, D], instead of a pass per step; step i reads rows
+  // i·B .. i·B + B − 1. sample_flow_euler calls the field once per step, in order, at t = 1 − i/N.
+  const int64_t N = options.num_steps(), B = noise.size(0);
+  const at::Tensor times =  // [N], computed in double and rounded once, as the sampler's own t
+      (1.0 - torch::arange(N, torch::kDouble) / static_cast<double>(N)).to(ctx.static_cond.options());
+  const at::Tensor cond_all = (time_embedding(times * kTimeEmbeddingScale).unsqueeze(1) + ctx.static_cond.unsqueeze(0))
+                                  .reshape({N * B, -1});
+  std::vector<std::vector<at::Tensor>> all;
+  for (int64_t n = 0; n < options.num_layers(); ++n) all.push_back(layers[n]->as<AdaLNDecoderLayer>()->modulation(cond_all));
+  int64_t step = 0;
   return diffusion::sample_flow_euler(
-      [&](const at::Tensor& x, const at::Tensor& t) { return velocity(x, t, ctx); },
-      noise.to(cond.language.device()), options.num_steps());
+      [&](const at::Tensor& x, const at::Tensor&) {
+        if (step >= N) throw Error("flow action transformer: the sampler took more than num_steps steps");
+        std::vector<std::vector<at::Tensor>> m;
+        for (const auto& layer : all) {
+          m.emplace_back();
+          for (const auto& chunk : layer) m.back().push_back(chunk.narrow(0, step * B, B));
+        }
+        ++step;
+        return velocity_modulated(x, m, ctx);
+      },
+      noise.to(cond.language.device()), N);
 }
 
 at::Tensor FlowActionTransformerImpl::sample(const FlowCondition& cond, uint64_t seed) {

@@ -184,19 +184,18 @@ Policy::Prepared Policy::prepare(const std::vector<PolicyObservation>& observati
   p.processed = processor_.preprocess(observations, instructions);
   p.text = encode_text(instructions);
   timing.preprocess_ms += ms_since(t0);
-  // Frozen encoders: the history entry x_t and the backbone latent of the frame.
+  // Frozen frame encoder: the history entry x_t (the backbone latent waits until a context needs the frame).
   t0 = Clock::now();
   const at::Tensor x = model_->embed_frames(p.processed.images);
-  const at::Tensor z = model_->frame_latents(p.processed.images);
   timing.frame_encoder_ms += ms_since(t0);
   // Streaming memory sees every frame.
   t0 = Clock::now();
   if (state_->memory) state_->memory->append(x);
   timing.memory_ms += ms_since(t0);
-  // Recent latents: enough to pick r frames at the configured stride.
-  state_->recent_latents.push_back(z);
+  // Recent frames: enough to pick r of them at the configured stride.
+  state_->recent_frames.push_back({p.processed.images, at::Tensor()});
   const size_t keep = static_cast<size_t>((model_->context_frames() - 1) * config_.frame_stride + 1);
-  while (state_->recent_latents.size() > keep) state_->recent_latents.pop_front();
+  while (state_->recent_frames.size() > keep) state_->recent_frames.pop_front();
   state_->steps += 1;
   return p;
 }
@@ -208,6 +207,19 @@ StageTiming Policy::observe_batch(const std::vector<PolicyObservation>& observat
   prepare(observations, instructions, timing);
   timing.total_ms = ms_since(t0);
   return timing;
+}
+
+void Policy::encode_context_latents(const std::vector<int64_t>& frames) {
+  // The picked frames that have no latent yet go through the autoencoder as one batch [m·B, 3, H, W].
+  std::vector<int64_t> missing;
+  for (int64_t i : frames)
+    if (!state_->recent_frames[i].latent.defined() && std::find(missing.begin(), missing.end(), i) == missing.end())
+      missing.push_back(i);
+  if (missing.empty()) return;
+  std::vector<at::Tensor> images;
+  for (int64_t i : missing) images.push_back(state_->recent_frames[i].image);
+  const std::vector<at::Tensor> latents = model_->frame_latents(torch::cat(images, 0)).split(batch_, 0);
+  for (size_t j = 0; j < missing.size(); ++j) state_->recent_frames[missing[j]].latent = latents[j];
 }
 
 BatchPolicyOutput Policy::infer_batch(const std::vector<PolicyObservation>& observations,
@@ -225,10 +237,15 @@ BatchPolicyOutput Policy::infer_batch(const std::vector<PolicyObservation>& obse
   out.timing.memory_ms += ms_since(t0);
 
   // Context: r frames, every frame_stride-th back from the newest; before enough frames exist the oldest repeats.
-  const int64_t r = model_->context_frames(), n = static_cast<int64_t>(state_->recent_latents.size());
+  t0 = Clock::now();
+  const int64_t r = model_->context_frames(), n = static_cast<int64_t>(state_->recent_frames.size());
+  std::vector<int64_t> picked;
+  for (int64_t i = 0; i < r; ++i) picked.push_back(std::max<int64_t>(0, n - 1 - (r - 1 - i) * config_.frame_stride));
+  encode_context_latents(picked);
   std::vector<at::Tensor> ctx;
-  for (int64_t i = 0; i < r; ++i) ctx.push_back(state_->recent_latents[std::max<int64_t>(0, n - 1 - (r - 1 - i) * config_.frame_stride)]);
+  for (int64_t i : picked) ctx.push_back(state_->recent_frames[i].latent);
   batch.context = torch::stack(ctx, 1);
+  out.timing.frame_encoder_ms += ms_since(t0);
   batch.text = p.text;
   batch.proprio = p.processed.proprio;
 

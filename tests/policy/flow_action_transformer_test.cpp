@@ -136,3 +136,16 @@ TEST(FlowActionTransformer, NoiseSamplesEqualTheLossOnRepeatedRows) {
   EXPECT_NEAR(shared.loss.item<double>(), repeated.loss.item<double>(), 1e-5);
   EXPECT_THROW(fat->loss(actions, c, g1, 0), Error);
 }
+
+TEST(FlowActionTransformer, BatchedStepConditioningEqualsEulerStepByStep) {
+  // sample_from computes every step's modulation in one pass; the reference runs velocity() per Euler step.
+  FlowActionTransformer fat(tiny_options().num_steps(5));
+  randomise(*fat, 9);
+  torch::NoGradGuard no_grad;
+  const FlowCondition c = random_condition(3);
+  const at::Tensor noise = torch::randn({3, 8, 7});
+  const auto ctx = fat->prepare(c);
+  at::Tensor x = noise;
+  for (int64_t i = 0; i < 5; ++i) x = x - 0.2 * fat->velocity(x, torch::full({3}, 1.0 - i / 5.0), ctx);
+  EXPECT_TRUE(test::all_close(fat->sample_from(c, noise), x, 1e-5, 1e-5));
+}

@@ -195,3 +195,33 @@ TEST(Policy, LoadAcceptsRuntimeOverridesOnly) {
   EXPECT_THROW(Policy::load(dir.file("policy.safetensors"), {"action_head.dim=64"}), Error);
   EXPECT_THROW(Policy::load(dir.file("policy.safetensors"), {"policy.replan_every=99"}), Error);
 }
+
+TEST(Policy, ObservedFramesGetTheirLatentsAtTheNextInferInOneBatch) {
+  Policy p = Policy::from_config(tiny(), {kBowl});
+  // The batched latents equal one frame at a time (what an observe-only step used to compute).
+  std::vector<at::Tensor> images;
+  for (int64_t t = 0; t < 3; ++t)
+    images.push_back(p.processor().preprocess({observation(t)}, {kBowl}).images);
+  const at::Tensor batched = p.model()->frame_latents(torch::cat(images, 0));
+  for (int64_t t = 0; t < 3; ++t)
+    EXPECT_TRUE(test::all_close(batched.narrow(0, t, 1), p.model()->frame_latents(images[t]), 1e-5, 1e-5));
+  // Frames observed without infer() reach the backbone's context (memory off, so the context is the only way):
+  // the chunk after them differs from the chunk of an episode that starts at the same frame; a replay is exact.
+  Policy q = Policy::from_config(tiny("unet", "none"), {kBowl});
+  {
+    // Fresh adaLN-Zero decoders ignore their conditioning; perturb every weight so the context reaches the actions.
+    torch::NoGradGuard no_grad;
+    torch::manual_seed(5);
+    for (auto& w : q.model()->parameters()) w.add_(torch::randn_like(w) * 0.05);
+  }
+  auto run = [&](bool observe_first) {
+    q.reset();
+    if (observe_first)
+      for (int64_t t = 0; t < 3; ++t) q.observe_batch({observation(t)}, {kBowl});
+    return q.infer(observation(3), kBowl);
+  };
+  const PolicyOutput with = run(true), without = run(false), again = run(true);
+  EXPECT_GT(test::max_abs_diff(with.actions, without.actions), 1e-6);
+  EXPECT_TRUE(torch::equal(with.actions, again.actions));
+  EXPECT_GT(with.timing.frame_encoder_ms, 0.0);
+}

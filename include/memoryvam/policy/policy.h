@@ -10,7 +10,8 @@
 //
 // One infer() call: preprocess (validate, normalise) → frame encoder → append x_t to the streaming memory and
 // read G → backbone features at a fixed noise level (Pathway 1 gets G) → action decoder (Pathway 2 gets G) →
-// Cue Gate. observe() does only the first three (used between replans so the memory sees every frame).
+// Cue Gate. observe() does only the first three (used between replans so the memory sees every frame); the
+// autoencoder latents of the backbone's context frames are computed at the next infer(), in one batch.
 // B environments run in lockstep with reset(B) / infer_batch(); each row keeps its own memory.
 #include <cstdint>
 #include <map>
@@ -126,6 +127,8 @@ class Policy {
   backbone::TextEncoding encode_text(const std::vector<std::string>& instructions);
   Prepared prepare(const std::vector<PolicyObservation>& observations, const std::vector<std::string>& instructions,
                    StageTiming& timing);
+  /// Gives the recent frames at these indices their autoencoder latents (one batch for those without).
+  void encode_context_latents(const std::vector<int64_t>& frames);
 
   PolicyConfig config_;
   PolicyModel model_;

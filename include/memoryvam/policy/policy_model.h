@@ -124,8 +124,15 @@ TORCH_MODULE(PolicyModel);
 struct PolicyEpisodeState {
   /// Streaming memory over every observed frame (null when memory is off).
   std::unique_ptr<memory::StreamingRecap> memory;
-  /// Latents of recent frames [B, C, h, w], newest last; the context takes every frame_stride-th one.
-  std::deque<at::Tensor> recent_latents;
+  /// One observed frame: the preprocessed images [B, 3, H, W] and, once a backbone context needed it, its
+  /// autoencoder latents [B, C, h, w].
+  struct RecentFrame {
+    at::Tensor image, latent;
+  };
+  /// Recent frames, newest last; the context takes every frame_stride-th one. Latents are computed at infer time,
+  /// in one batch for the frames observed since the last call, so an observe-only step does not pay the
+  /// autoencoder, and a frame the stride skips never does.
+  std::deque<RecentFrame> recent_frames;
   int64_t steps = 0;
 };
 
