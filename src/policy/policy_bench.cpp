@@ -90,6 +90,7 @@ PolicyBenchResult bench_policy(const core::Config& cfg, const PolicyBenchOptions
   m.postprocess_ms = median(stage[6]);
   m.total_ms = median(stage[7]);
   r.p90_call_ms = quantile(totals, 0.9);
+  r.p99_call_ms = quantile(totals, 0.99);
   r.median_call_cpu_ms = median(cpu);
 
   // A chunked episode: replan every n steps, observe in between.

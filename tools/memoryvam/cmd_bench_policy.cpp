@@ -34,7 +34,7 @@ void add_bench_policy_command(CLI::App& app) {
                                         {"memory", m.memory_ms}, {"backbone", m.backbone_ms},
                                         {"action", m.action_ms}, {"gate", m.gate_ms},
                                         {"postprocess", m.postprocess_ms}, {"total", m.total_ms}}},
-                         {"p90_call_ms", r.p90_call_ms}, {"median_call_cpu_ms", r.median_call_cpu_ms}, {"median_observe_ms", r.median_observe_ms},
+                         {"p90_call_ms", r.p90_call_ms}, {"p99_call_ms", r.p99_call_ms}, {"median_call_cpu_ms", r.median_call_cpu_ms}, {"median_observe_ms", r.median_observe_ms},
                          {"ms_per_action", r.ms_per_action}, {"cpu_ms_per_action", r.cpu_ms_per_action}, {"episode_steps", r.episode_steps},
                          {"episode_replans", r.episode_replans}};
       std::printf("%s\n", out.dump(2).c_str());
@@ -44,9 +44,9 @@ void add_bench_policy_command(CLI::App& app) {
                 opts->preset.c_str(), r.backbone.c_str(), r.variant.c_str(), static_cast<long long>(r.num_envs),
                 static_cast<long long>(r.threads), r.parameters / 1e6);
     std::printf("infer() per call, median ms: preprocess %.2f | frame encoder %.2f | memory %.2f | backbone %.2f | "
-                "action %.2f | gate %.2f | postprocess %.2f | total %.2f (p90 %.2f; CPU time %.2f)\n",
+                "action %.2f | gate %.2f | postprocess %.2f | total %.2f (p90 %.2f, p99 %.2f; CPU time %.2f)\n",
                 m.preprocess_ms, m.frame_encoder_ms, m.memory_ms, m.backbone_ms, m.action_ms, m.gate_ms,
-                m.postprocess_ms, m.total_ms, r.p90_call_ms, r.median_call_cpu_ms);
+                m.postprocess_ms, m.total_ms, r.p90_call_ms, r.p99_call_ms, r.median_call_cpu_ms);
     std::printf("chunked episode: %lld steps, %lld replans (H_a = %lld, replan every %lld), observe-only step %.2f ms, "
                 "%.2f ms per executed action (CPU time %.2f)\n",
                 static_cast<long long>(r.episode_steps), static_cast<long long>(r.episode_replans),

@@ -30,6 +30,7 @@ struct PolicyBenchResult {
   /// Median per stage over the timed calls (each stage's own median; total_ms is the median total).
   StageTiming median_call;
   double p90_call_ms = 0;
+  double p99_call_ms = 0;  ///< with --calls < 100 this is the slowest call
   /// Median process CPU time of one infer() call (less sensitive than wall time to other jobs on a shared
   /// machine; equals wall time for one uncontended thread).
   double median_call_cpu_ms = 0;
