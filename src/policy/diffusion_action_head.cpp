@@ -117,6 +117,16 @@ at::Tensor AdaLNDecoderLayerImpl::forward_modulated(const at::Tensor& x, const s
   return h + gate(m[8]) * ffn(nn::modulate(layer_norm_plain(h), m[6], m[7]));
 }
 
+std::vector<std::vector<at::Tensor>> modulation_rows(const std::vector<std::vector<at::Tensor>>& all, int64_t start,
+                                                     int64_t length) {
+  std::vector<std::vector<at::Tensor>> rows;
+  for (const auto& layer : all) {
+    rows.emplace_back();
+    for (const auto& chunk : layer) rows.back().push_back(chunk.narrow(0, start, length));
+  }
+  return rows;
+}
+
 DiffusionActionHeadImpl::DiffusionActionHeadImpl(const DiffusionActionHeadOptions& options_) : options(options_) {
   reset();
 }
@@ -271,13 +281,8 @@ at::Tensor DiffusionActionHeadImpl::sample_from(const ActionCondition& cond, con
   const auto all = modulations(
       diffusion::EdmPreconditioning(options.sigma_data()).coefficients(sigmas.narrow(0, 0, steps).to(x.device())).noise);
   for (int64_t i = 0; i < steps; ++i) {
-    std::vector<std::vector<at::Tensor>> m_i;
-    for (const auto& layer : all) {
-      m_i.emplace_back();
-      for (const auto& chunk : layer) m_i.back().push_back(chunk.narrow(0, i, 1));
-    }
     const at::Tensor sigma = torch::full({x.size(0)}, s[i], x.options());
-    x = diffusion::ddim_step(x, denoise_modulated(x, sigma, m_i, ctx), s[i], s[i + 1]);
+    x = diffusion::ddim_step(x, denoise_modulated(x, sigma, modulation_rows(all, i, 1), ctx), s[i], s[i + 1]);
   }
   return x;
 }

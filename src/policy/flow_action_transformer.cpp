@@ -169,13 +169,7 @@ at::Tensor FlowActionTransformerImpl::sample_from(const FlowCondition& cond, con
   return diffusion::sample_flow_euler(
       [&](const at::Tensor& x, const at::Tensor&) {
         if (step >= N) throw Error("flow action transformer: the sampler took more than num_steps steps");
-        std::vector<std::vector<at::Tensor>> m;
-        for (const auto& layer : all) {
-          m.emplace_back();
-          for (const auto& chunk : layer) m.back().push_back(chunk.narrow(0, step * B, B));
-        }
-        ++step;
-        return velocity_modulated(x, m, ctx);
+        return velocity_modulated(x, modulation_rows(all, B * step++, B), ctx);
       },
       noise.to(cond.language.device()), N);
 }

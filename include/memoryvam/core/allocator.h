@@ -2,7 +2,7 @@
 // How this process's heap keeps freed tensor memory. libtorch's CPU allocator is plain malloc/free, and glibc's
 // defaults hand every freed block above its (adaptive) thresholds back to the kernel: a buffer of 128 KiB or more
 // is mmap'd and unmapped per allocation, and free space at the top of the heap is trimmed. Each step of a model
-// then faults its activations in page by page again. Measured here (bench/README.md, "Heap"): a Recap Compressor
+// then faults its activations in page by page again. Measured here (bench/README.md, "Inference speed"): a Recap Compressor
 // full recompute at the paper's sizes took 5 260 page faults (≈ 21 MB of fresh pages) per call by default and none
 // once configured, which made the C++ path slower than eager PyTorch on the same arithmetic.
 //

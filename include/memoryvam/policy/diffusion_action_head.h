@@ -135,6 +135,11 @@ class AdaLNDecoderLayerImpl : public torch::nn::Cloneable<AdaLNDecoderLayerImpl>
 };
 TORCH_MODULE(AdaLNDecoderLayer);
 
+/// Rows start .. start + length − 1 of every chunk of per-layer modulations ([layer][chunk] of [n, D]): one
+/// sampling step's share of modulations computed for all steps at once.
+std::vector<std::vector<at::Tensor>> modulation_rows(const std::vector<std::vector<at::Tensor>>& all, int64_t start,
+                                                     int64_t length);
+
 class DiffusionActionHeadImpl : public torch::nn::Cloneable<DiffusionActionHeadImpl> {
  public:
   explicit DiffusionActionHeadImpl(const DiffusionActionHeadOptions& options);
