@@ -31,6 +31,20 @@ include(MvamArea)
 mvam_area(core LIBS Torch::Torch spdlog::spdlog fmt::fmt nlohmann_json::nlohmann_json
           tomlplusplus::tomlplusplus ${CMAKE_DL_LIBS})
 mvam_area(nn DEPS core)
+# dist: c10d process groups for data-parallel training (dist/process_group.h): Gloo for CPU tensors (its headers
+# come with libgloo-dev on Debian, inside the package with PyTorch's), NCCL for CUDA tensors with -DMVAM_WITH_NCCL=ON.
+mvam_area(dist DEPS core)
+find_path(MVAM_GLOO_INCLUDE_DIR gloo/config.h HINTS ${TORCH_INCLUDE_DIRS})
+if(MVAM_GLOO_INCLUDE_DIR)
+  target_compile_definitions(mvam_dist PRIVATE MVAM_HAVE_GLOO USE_C10D_GLOO)
+  target_include_directories(mvam_dist SYSTEM PRIVATE ${MVAM_GLOO_INCLUDE_DIR})
+else()
+  message(STATUS "memoryvam: no gloo headers; multi-process CPU training is disabled")
+endif()
+option(MVAM_WITH_NCCL "Build the NCCL process group (needs a CUDA libtorch built with NCCL)" OFF)
+if(MVAM_WITH_NCCL)
+  target_compile_definitions(mvam_dist PRIVATE USE_C10D_NCCL)
+endif()
 # metrics: pure functions over tensors and episode records (SSIM/PSNR, LPIPS, FVD, stop ratio, completion timing),
 # on core alone, so a user computes them on their own videos without the simulator or the policy.
 mvam_area(metrics DEPS core)
@@ -42,7 +56,7 @@ mvam_area(data DEPS core LIBS mvam::hdf5)
 mvam_area(sim NO_PCH DEPS core LIBS mujoco::mujoco mvam::gl mvam::av PNG::PNG)
 # collect: the scripted experts' demonstrations written as datasets, used by `memoryvam collect` and the pipeline.
 mvam_area(collect DEPS sim data)
-mvam_area(train DEPS policy data)
+mvam_area(train DEPS policy data dist)
 # serve: the wire codec and the client library are libtorch-free libraries of their own, so a robot process links
 # them without libtorch; the server itself is the area library over policy.
 # eval's served rollouts (the example robot loop) use the client.

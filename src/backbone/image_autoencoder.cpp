@@ -2,6 +2,7 @@
 
 #include <torch/torch.h>
 
+#include "memoryvam/core/batch_shard.h"
 #include "memoryvam/core/config.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
@@ -32,7 +33,8 @@ void ImageAutoencoderOptions::validate() const {
   if (!(kl_weight() >= 0) || !(latent_std() > 0)) throw Error("autoencoder: kl_weight ≥ 0 and latent_std > 0 required");
 }
 
-at::Tensor LatentPosterior::sample() const { return mean + torch::exp(0.5 * logvar) * torch::randn_like(mean); }
+at::Tensor LatentPosterior::sample() const { return mean + torch::exp(0.5 * logvar) * core::shard_randn(mean.sizes(), c10::nullopt, mean.options());
+}
 
 at::Tensor LatentPosterior::kl() const {
   return 0.5 * (mean.pow(2) + logvar.exp() - 1.0 - logvar).flatten(1).sum(1);

@@ -5,6 +5,7 @@
 #include <torch/torch.h>
 
 #include "memoryvam/backbone/image_autoencoder.h"
+#include "memoryvam/core/batch_shard.h"
 #include "memoryvam/core/config.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
@@ -197,7 +198,8 @@ VideoLoss VideoDiTImpl::loss(const at::Tensor& context, const at::Tensor& future
   const int64_t b = future.size(0);
   const at::Tensor t = draw.level.defined() ? draw.level.to(future.options())
                                             : diffusion::sample_flow_time(b, options.flow).to(future.device());
-  const at::Tensor noise = draw.noise.defined() ? draw.noise : torch::randn_like(future);
+  const at::Tensor noise =
+      draw.noise.defined() ? draw.noise : core::shard_randn(future.sizes(), c10::nullopt, future.options());
   check_shape(noise, future.sizes().vec(), "loss noise");
   const at::Tensor xt = diffusion::flow_interpolate(future, noise, t);
   const at::Tensor v = velocity(context, xt, t, cond);

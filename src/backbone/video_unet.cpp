@@ -6,6 +6,7 @@
 #include <torch/torch.h>
 
 #include "memoryvam/backbone/image_autoencoder.h"
+#include "memoryvam/core/batch_shard.h"
 #include "memoryvam/core/config.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
@@ -330,7 +331,8 @@ VideoLoss VideoUNetImpl::loss(const at::Tensor& context, const at::Tensor& futur
   const at::Tensor sigma = draw.level.defined()
                                ? draw.level.to(future.options())
                                : diffusion::sample_log_normal_sigma(b, options.edm.p_mean, options.edm.p_std).to(future.device());
-  const at::Tensor noise = draw.noise.defined() ? draw.noise : torch::randn_like(future);
+  const at::Tensor noise =
+      draw.noise.defined() ? draw.noise : core::shard_randn(future.sizes(), c10::nullopt, future.options());
   check_shape(noise, future.sizes().vec(), "loss noise");
   const at::Tensor x = future + diffusion::expand_like(sigma, future) * noise;
   const at::Tensor denoised = denoise(context, x, sigma, cond);

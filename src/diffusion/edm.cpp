@@ -4,6 +4,7 @@
 
 #include <torch/torch.h>
 
+#include "memoryvam/core/batch_shard.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
 
@@ -41,7 +42,7 @@ at::Tensor EdmPreconditioning::combine(const at::Tensor& x, const at::Tensor& ne
 }
 
 at::Tensor sample_log_normal_sigma(int64_t n, double p_mean, double p_std, c10::optional<at::Generator> generator) {
-  return torch::exp(torch::randn({n}, generator, torch::kFloat) * p_std + p_mean);
+  return torch::exp(core::shard_randn({n}, generator, torch::kFloat) * p_std + p_mean);
 }
 
 at::Tensor sample_log_logistic_sigma(int64_t n, double loc, double scale, double sigma_min, double sigma_max,
@@ -51,7 +52,7 @@ at::Tensor sample_log_logistic_sigma(int64_t n, double loc, double scale, double
   // Logistic CDF F(y) = sigmoid((y − loc)/scale) at the bounds; u ~ U(F(ln σ_min), F(ln σ_max)); y = F⁻¹(u).
   auto cdf = [&](double s) { return 1.0 / (1.0 + std::exp(-(std::log(s) - loc) / scale)); };
   const double lo = cdf(sigma_min), hi = cdf(sigma_max);
-  const at::Tensor u = torch::rand({n}, generator, torch::kDouble) * (hi - lo) + lo;
+  const at::Tensor u = core::shard_rand({n}, generator, torch::kDouble) * (hi - lo) + lo;
   const at::Tensor y = torch::logit(u) * scale + loc;
   return torch::exp(y).clamp(sigma_min, sigma_max).to(torch::kFloat);
 }

@@ -2,6 +2,7 @@
 
 #include <torch/torch.h>
 
+#include "memoryvam/core/batch_shard.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
 #include "memoryvam/diffusion/edm.h"
@@ -28,8 +29,8 @@ void FlowOptions::validate() const {
 }
 
 at::Tensor sample_flow_time(int64_t n, const FlowOptions& options, c10::optional<at::Generator> generator) {
-  if (options.time_sampling == "uniform") return torch::rand({n}, generator, torch::kFloat);
-  return torch::sigmoid(torch::randn({n}, generator, torch::kFloat) * options.logit_std + options.logit_mean);
+  if (options.time_sampling == "uniform") return core::shard_rand({n}, generator, torch::kFloat);
+  return torch::sigmoid(core::shard_randn({n}, generator, torch::kFloat) * options.logit_std + options.logit_mean);
 }
 
 at::Tensor sample_flow_euler(const VelocityField& velocity, const at::Tensor& noise, int64_t num_steps) {

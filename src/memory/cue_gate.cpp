@@ -2,6 +2,7 @@
 
 #include <torch/torch.h>
 
+#include "memoryvam/core/batch_shard.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
 
@@ -26,7 +27,7 @@ at::Tensor cue_gate_loss(const at::Tensor& logits, const at::Tensor& labels, dou
   const at::Tensor y = labels.to(logits.dtype());
   const at::Tensor w = eos_weights(y, m_eos);
   const at::Tensor bce = torch::binary_cross_entropy_with_logits(logits, y, {}, {}, at::Reduction::None);
-  return (w * bce).sum() / w.sum();
+  return (w * bce).sum() / core::shard_normaliser(w.sum());
 }
 
 CueGateImpl::CueGateImpl(const CueGateOptions& options_) : options(options_) { reset(); }

@@ -5,6 +5,7 @@
 
 #include <torch/torch.h>
 
+#include "memoryvam/core/batch_shard.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
 
@@ -97,7 +98,7 @@ HistoryBatch add_embedding_noise(const HistoryBatch& batch, const at::Tensor& si
   check_shape(sigma, {batch.embeddings.size(-1)}, "add_embedding_noise sigma");
   if (!(sigma >= 0).all().item<bool>()) throw Error("add_embedding_noise: every sigma must be >= 0");
   HistoryBatch out = batch;
-  const at::Tensor noise = at::randn(batch.embeddings.sizes(), generator, batch.embeddings.options());
+  const at::Tensor noise = core::shard_randn(batch.embeddings.sizes(), generator, batch.embeddings.options());
   // Only real frames get noise; padding stays exactly zero.
   const at::Tensor m = batch.mask.view({batch.mask.size(0), batch.mask.size(1), 1, 1}).to(noise.dtype());
   out.embeddings = batch.embeddings + noise * sigma.to(noise.options()) * m;

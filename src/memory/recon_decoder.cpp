@@ -2,6 +2,7 @@
 
 #include <torch/torch.h>
 
+#include "memoryvam/core/batch_shard.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
 
@@ -51,7 +52,7 @@ at::Tensor recon_loss(const at::Tensor& pred, const at::Tensor& delta, const at:
   const at::Tensor pairs = m.sum(1);                          // [B]
   const at::Tensor per_sample = (per_pair * m).sum(1) / pairs.clamp_min(1.0);
   const at::Tensor has = (pairs > 0).to(pred.dtype());
-  return (per_sample * has).sum() / has.sum().clamp_min(1.0);
+  return (per_sample * has).sum() / core::shard_normaliser(has.sum()).clamp_min(1.0);
 }
 
 ReconDecoderImpl::ReconDecoderImpl(const ReconOptions& options_) : options(options_) { reset(); }

@@ -5,6 +5,7 @@
 #include <ATen/CPUGeneratorImpl.h>
 #include <torch/torch.h>
 
+#include "memoryvam/core/batch_shard.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
 #include "memoryvam/diffusion/edm.h"
@@ -258,7 +259,7 @@ ActionLoss DiffusionActionHeadImpl::loss(const at::Tensor& clean, const ActionCo
                                                                 options.sigma_max(), generator)
                                .to(actions.device());
   const at::Tensor noise =
-      at::randn(actions.sizes(), generator, torch::dtype(torch::kFloat)).to(actions.device());
+      core::shard_randn(actions.sizes(), generator, torch::dtype(torch::kFloat)).to(actions.device());
   auto col = [](const at::Tensor& t) { return t.view({-1, 1, 1}); };
   const at::Tensor noisy = actions + noise * col(sigma);
   // k-diffusion's EDM loss: the network regresses the target that makes D(noisy; σ) equal the clean actions.

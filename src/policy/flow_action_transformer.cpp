@@ -3,6 +3,7 @@
 #include <ATen/CPUGeneratorImpl.h>
 #include <torch/torch.h>
 
+#include "memoryvam/core/batch_shard.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
 #include "memoryvam/diffusion/rectified_flow.h"
@@ -146,7 +147,8 @@ ActionLoss FlowActionTransformerImpl::loss(const at::Tensor& clean, const FlowCo
   diffusion::FlowOptions fo;
   fo.time_sampling = options.time_sampling();
   const at::Tensor t = diffusion::sample_flow_time(B, fo, generator).to(actions.device());
-  const at::Tensor noise = at::randn(actions.sizes(), generator, torch::dtype(torch::kFloat)).to(actions.device());
+  const at::Tensor noise =
+      core::shard_randn(actions.sizes(), generator, torch::dtype(torch::kFloat)).to(actions.device());
   const at::Tensor v = velocity(diffusion::flow_interpolate(actions, noise, t), t, ctx);
   return {torch::mse_loss(v, diffusion::flow_velocity_target(actions, noise)), t};
 }

@@ -5,6 +5,7 @@
 #include <spdlog/spdlog.h>
 #include <torch/torch.h>
 
+#include "memoryvam/core/batch_shard.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/module_io.h"
 #include "memoryvam/core/seed.h"
@@ -35,7 +36,10 @@ std::vector<ParamGroup> AutoencoderTask::param_groups() { return group_parameter
 StepOutput AutoencoderTask::compute_loss(int64_t step) {
   // The batch is a function of (seed, step), so a resumed run trains on the same frames.
   auto gen = at::detail::createCPUGenerator(core::derive_seed(seed_, "ae/" + std::to_string(step)));
-  at::Tensor idx = at::randint(frames_.size(0), {batch_size_}, gen, at::TensorOptions().dtype(at::kLong));
+  // A data-parallel rank keeps its rows of the global batch's frames (core/batch_shard.h).
+  const core::BatchShard& shard = core::current_batch_shard();
+  at::Tensor idx = at::randint(frames_.size(0), {batch_size_ * shard.count}, gen, at::TensorOptions().dtype(at::kLong))
+                       .narrow(0, shard.index * batch_size_, batch_size_);
   at::Tensor x = frames_for_autoencoder(frames_.index_select(0, idx), model_->options.image_size());
   backbone::AutoencoderLoss l = model_->loss(x, /*sample_posterior=*/true);
   StepOutput out;
@@ -58,7 +62,7 @@ AutoencoderResult run_autoencoder_training(const core::Config& cfg, const std::v
 
   AutoencoderTask task(ae, frames, o.batch_size, seed);
   AutoencoderResult r;
-  r.summary = run_training(task, trainer_options(o, out_dir, o.max_steps, budget.minutes, "autoencoder"), cfg);
+  r.summary = run_training(task, trainer_options(o, out_dir, o.max_steps, budget.minutes, "autoencoder", budget.group), cfg);
 
   // Freeze: calibrate the latent scale on a fixed subset, measure reconstruction, save the weights.
   ae->eval();
@@ -69,8 +73,10 @@ AutoencoderResult run_autoencoder_training(const core::Config& cfg, const std::v
   r.latent_scale = ae->calibrate_latent_scale(x);
   r.eval_recon_mse = (ae->from_latents(ae->to_latents(x)) - x).pow(2).mean().item<double>();
   r.weights_path = (std::filesystem::path(out_dir) / "autoencoder.safetensors").string();
-  core::save_module(*ae, r.weights_path,
-                    {{"steps", std::to_string(r.summary.end_step)}, {"recon_mse", std::to_string(r.eval_recon_mse)}});
+  if (!budget.group || budget.group->rank() == 0)
+    core::save_module(*ae, r.weights_path,
+                      {{"steps", std::to_string(r.summary.end_step)}, {"recon_mse", std::to_string(r.eval_recon_mse)}});
+  if (budget.group) budget.group->barrier();  // the file is on disk before any rank returns its path
   spdlog::info("autoencoder: saved {} (latent scale {:.4f}, reconstruction MSE {:.5f})", r.weights_path,
                r.latent_scale, r.eval_recon_mse);
   return r;

@@ -60,6 +60,7 @@ OptimizerOptions OptimizerOptions::from(const core::Config& cfg, const std::stri
   o.weight_decay(cfg.get_or<double>(section + ".weight_decay", o.weight_decay()));
   o.warmup_steps(cfg.get_or<int64_t>(section + ".warmup_steps", o.warmup_steps()));
   o.grad_clip(cfg.get_or<double>(section + ".grad_clip", o.grad_clip()));
+  o.eps(cfg.get_or<double>(section + ".adam_eps", o.eps()));
   o.validate();
   return o;
 }
@@ -70,6 +71,7 @@ void OptimizerOptions::validate() const {
   if (beta1() < 0.0 || beta1() >= 1.0 || beta2() < 0.0 || beta2() >= 1.0)
     throw Error("optimizer: betas must lie in [0, 1)");
   if (warmup_steps() < 0) throw Error("optimizer: warmup_steps must be >= 0");
+  if (!(eps() > 0.0)) throw Error("optimizer: adam_eps must be > 0");
   if (grad_clip() < 0.0) throw Error("optimizer: grad_clip must be >= 0 (0 disables clipping)");
 }
 

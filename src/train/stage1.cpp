@@ -19,6 +19,7 @@
 #include "memoryvam/nn/attention.h"
 #include "memoryvam/train/flop_count.h"
 #include "memoryvam/train/loop_options.h"
+#include "memoryvam/train/shard_windows.h"
 #include "memoryvam/train/step_profile.h"
 
 namespace mvam::train {
@@ -141,7 +142,13 @@ Stage1Loss stage1_loss(Stage1ModelImpl& model, const WindowBatch& batch, const b
   {
     RECORD_USER_SCOPE(kScopeBackbone);
     torch::NoGradGuard no_grad;
-    pooled = model.backbone->features(batch.context, cond, std::nullopt, seed).pooled;
+    // The noise is a batch-row draw (core/batch_shard.h), as backbone->features(..., seed) would make it alone.
+    const backbone::VideoShape s = model.backbone->video_shape();
+    auto gen = at::detail::createCPUGenerator(seed);
+    const at::Tensor eps = core::shard_randn({batch.context.size(0), s.future_frames, s.channels, s.height, s.width},
+                                             gen, torch::kFloat)
+                               .to(batch.context.device());
+    pooled = model.backbone->features_from_noise(batch.context, cond, eps, std::nullopt).pooled;
   }
   RECORD_USER_SCOPE(kScopeMemory);
   memory::CueGateOutput q = model.cue_gate(pooled, G.tokens, text.pooled, G.mask);
@@ -179,7 +186,7 @@ StepOutput Stage1Task::compute_loss(int64_t step) {
   WindowBatch b;
   {
     RECORD_USER_SCOPE(kScopeData);
-    auto windows = sampler_.sample(step, options_.batch_size);
+    auto windows = shard_windows(sampler_, step, options_.batch_size);
     b = data_.batch(windows, model_->memory_config.history, /*action_horizon=*/0, model_->memory_config.gate.w_eos());
   }
   model_->autoencoder->eval();
@@ -259,7 +266,7 @@ Stage1Result run_stage1(const core::Config& cfg_in, const TrainingData& data, co
       Stage1Model m1(none_cfg);
       core::load_module(*m1->autoencoder, autoencoder_path);
       Stage1Task task(m1, data, opts, seed);
-      result.memoryless = run_training(task, trainer_options(opts, dir1, steps1, minutes_left(), "stage1 memoryless"), none_cfg);
+      result.memoryless = run_training(task, trainer_options(opts, dir1, steps1, minutes_left(), "stage1 memoryless", budget.group), none_cfg);
       if (budget.count_flops) result.memoryless_flops = task.count_step_flops(0);
       if (!result.memoryless.reached_max_steps) {
         result.memoryless_checkpoint = result.final_checkpoint = result.memoryless.last_checkpoint;
@@ -286,7 +293,7 @@ Stage1Result run_stage1(const core::Config& cfg_in, const TrainingData& data, co
   // The recap's input statistics come from this data (a resumed run reloads the same ones from its checkpoint).
   set_recap_input_stats(*m2->recap, data);
   Stage1Task task(m2, data, opts, core::derive_seed(seed, "stage1/memory"));
-  result.memory = run_training(task, trainer_options(opts, dir2, opts.max_steps, minutes_left(), "stage1 memory"), cfg);
+  result.memory = run_training(task, trainer_options(opts, dir2, opts.max_steps, minutes_left(), "stage1 memory", budget.group), cfg);
   if (budget.count_flops) result.memory_flops = task.count_step_flops(0);
   result.final_checkpoint = result.memory.last_checkpoint;
   return result;

@@ -18,6 +18,7 @@
 #include "memoryvam/policy/policy.h"
 #include "memoryvam/policy/processor.h"
 #include "memoryvam/train/loop_options.h"
+#include "memoryvam/train/shard_windows.h"
 #include "memoryvam/train/step_profile.h"
 
 namespace mvam::train {
@@ -151,7 +152,7 @@ StepOutput Stage2Task::compute_loss(int64_t step) {
   at::Tensor actions;
   {
     RECORD_USER_SCOPE(kScopeData);
-    windows = sampler_.sample(step, options_.batch_size);
+    windows = shard_windows(sampler_, step, options_.batch_size);
     b = data_.batch(windows, m.memory_config.history, m.horizon(), m.memory_config.gate.w_eos());
     pb.context = b.context;
     pb.text = text_.index_select(b.instruction_ids);
@@ -264,7 +265,7 @@ TrainSummary train_stage2(core::Config cfg, const Stage2Start& start, const Trai
   Stage2Task task(model, data, opts, seed);
   return run_training(task,
                       trainer_options(opts, out_dir, opts.max_steps, budget.minutes,
-                                      "stage2 " + memory::to_string(model->memory_config.variant)),
+                                      "stage2 " + memory::to_string(model->memory_config.variant), budget.group),
                       cfg);
 }
 

@@ -1,6 +1,7 @@
 #include "memoryvam/train/trainer.h"
 
 #include <chrono>
+#include <csignal>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -21,6 +22,7 @@
 #include "memoryvam/core/progress.h"
 #include "memoryvam/core/safetensors.h"
 #include "memoryvam/core/temp_path.h"
+#include "memoryvam/dist/data_parallel.h"
 
 namespace mvam::train {
 
@@ -79,7 +81,7 @@ void truncate_metrics(const std::string& path, int64_t step) {
 
 /// Writes the checkpoint for `step` and deletes all but the newest `keep`.
 std::string save_step(TrainTask& task, const GroupedOptimizer& opt, const TrainerOptions& o, const core::Config& cfg,
-                      int64_t step) {
+                      int64_t step, int64_t world_size) {
   const std::string dir = (fs::path(o.run_dir) / kCheckpointDir).string();
   core::make_dirs(dir);
   const std::string path = (fs::path(dir) / checkpoint_name(step)).string();
@@ -89,6 +91,7 @@ std::string save_step(TrainTask& task, const GroupedOptimizer& opt, const Traine
   nlohmann::json extra;
   extra["task"] = nlohmann::json::parse(task.state_json());
   extra["label"] = o.label;
+  extra["world_size"] = world_size;  // a resume must split each batch the same way
   info.extra_json = extra.dump();
   core::save_checkpoint(path, task.module(), &opt.adamw(), info);
   auto all = list_checkpoints(o.run_dir);
@@ -114,13 +117,43 @@ std::optional<std::string> latest_checkpoint(const std::string& run_dir) {
   return all.back().second;
 }
 
+namespace {
+
+/// The world size a checkpoint was written by (1 for checkpoints from before data-parallel training).
+int64_t checkpoint_world_size(const core::CheckpointInfo& info) {
+  auto extra = nlohmann::json::parse(info.extra_json, nullptr, /*allow_exceptions=*/false);
+  if (extra.is_object() && extra.contains("world_size") && extra["world_size"].is_number_integer())
+    return extra["world_size"].get<int64_t>();
+  return 1;
+}
+
+/// Every parameter the optimizer updates, in its order (the same on every rank).
+std::vector<at::Tensor> trainable(const GroupedOptimizer& opt) {
+  std::vector<at::Tensor> out;
+  for (const auto& g : opt.groups()) out.insert(out.end(), g.params.begin(), g.params.end());
+  return out;
+}
+
+}  // namespace
+
 TrainSummary run_training(TrainTask& task, const TrainerOptions& o, const core::Config& cfg) {
   if (o.run_dir.empty()) throw Error("run_training: run_dir is empty; pass --out DIR");
   if (o.max_steps < 0) throw Error("run_training: max_steps must be >= 0");
-  core::make_dirs(o.run_dir);
-  core::remove_stale_temporaries((fs::path(o.run_dir) / kCheckpointDir).string());  // a killed save's .tmp.<pid>
-  cfg.write((fs::path(o.run_dir) / "config.toml").string());
+  const int64_t world = o.group ? o.group->size() : 1;
+  const bool writer = !o.group || o.group->rank() == 0;
   const std::string metrics_path = (fs::path(o.run_dir) / "metrics.jsonl").string();
+  // The folder's housekeeping is rank 0's; the others look at it once it is done.
+  if (writer) {
+    core::make_dirs(o.run_dir);
+    core::remove_stale_temporaries((fs::path(o.run_dir) / kCheckpointDir).string());  // a killed save's .tmp.<pid>
+    cfg.write((fs::path(o.run_dir) / "config.toml").string());
+    if (!o.resume) {
+      std::error_code ec;
+      fs::remove_all(fs::path(o.run_dir) / kCheckpointDir, ec);
+      fs::remove(metrics_path, ec);
+    }
+  }
+  if (o.group) o.group->barrier();
 
   // Resume: weights, optimizer moments, RNG and the task's sampler position from the newest checkpoint.
   TrainSummary summary;
@@ -133,10 +166,12 @@ TrainSummary run_training(TrainTask& task, const TrainerOptions& o, const core::
       throw Error(fmt::format("{}: {} already holds step {}, beyond the budget of {} steps; give --max-steps >= {} "
                               "or another --out",
                               o.label, o.run_dir, resumed.step, o.max_steps, resumed.step));
-  } else if (!o.resume) {
-    std::error_code ec;
-    fs::remove_all(fs::path(o.run_dir) / kCheckpointDir, ec);
-    fs::remove(metrics_path, ec);
+    const int64_t saved_world = checkpoint_world_size(resumed);
+    if (saved_world != world)
+      throw Error(fmt::format("{}: {} was written by a run of {} process(es) and this run has {}: each step's batch "
+                              "is split over the processes, so resuming with another count would not continue the "
+                              "same run; resume with --nproc {} (or WORLD_SIZE={}), or start another --out",
+                              o.label, *resume_from, saved_world, world, saved_world, saved_world));
   }
   GroupedOptimizer opt(task.param_groups(), o.optimizer);
   if (resume_from) {
@@ -144,72 +179,111 @@ TrainSummary run_training(TrainTask& task, const TrainerOptions& o, const core::
     resumed = core::load_checkpoint(*resume_from, task.module(), &opt.adamw(), /*restore_rng=*/true);
     auto extra = nlohmann::json::parse(resumed.extra_json, nullptr, /*allow_exceptions=*/false);
     if (extra.is_object() && extra.contains("task")) task.load_state_json(extra["task"].dump());
-    truncate_metrics(metrics_path, resumed.step);
+    if (writer) truncate_metrics(metrics_path, resumed.step);
     summary.start_step = resumed.step;
     summary.last_checkpoint = *resume_from;
     spdlog::info("{}: resumed from {} at step {}", o.label, *resume_from, resumed.step);
   }
-  core::MetricsWriter metrics(metrics_path);
-  spdlog::info("{}: {} trainable parameters in {} group(s), {} -> {} steps", o.label, opt.num_trainable(),
-               opt.groups().size(), summary.start_step, o.max_steps);
+  // Data-parallel: the ranks must start from the same step and the same weights.
+  std::unique_ptr<dist::DataParallel> dp;
+  if (o.group) {
+    dp = std::make_unique<dist::DataParallel>(o.group, trainable(opt));
+    std::vector<at::Tensor> start;
+    for (const auto& p : task.module().parameters()) start.push_back(p);
+    start.push_back(at::tensor({static_cast<double>(summary.start_step)}, at::kDouble));
+    dp->check_same(start, "weights or resume steps");
+  }
+  std::optional<core::MetricsWriter> metrics;
+  if (writer) metrics.emplace(metrics_path);
+  spdlog::info("{}: {} trainable parameters in {} group(s), {} -> {} steps{}", o.label, opt.num_trainable(),
+               opt.groups().size(), summary.start_step, o.max_steps,
+               dp ? fmt::format(", data-parallel over {} ranks", world) : "");
+  auto save = [&](int64_t step) {
+    if (writer) return save_step(task, opt, o, cfg, step, world);
+    return (fs::path(o.run_dir) / kCheckpointDir / checkpoint_name(step)).string();
+  };
 
   // The loop: one batch, one backward, one AdamW step; checkpoints on schedule and when the budget ends.
   int64_t step = summary.start_step;
   const auto t0 = std::chrono::steady_clock::now();
   auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
+  const double comm0 = dp ? dp->comm_seconds() : 0.0;
   int64_t samples = 0;
-  core::Progress bar(o.label, std::max<int64_t>(0, o.max_steps - step), "step");
+  std::optional<core::Progress> bar;
+  if (writer) bar.emplace(o.label, std::max<int64_t>(0, o.max_steps - step), "step");
   task.module().train(true);
   while (step < o.max_steps) {
-    if (o.minutes > 0.0 && elapsed() >= o.minutes * 60.0) {
+    const bool spent = o.minutes > 0.0 && elapsed() >= o.minutes * 60.0;
+    if (dp ? dp->any(spent) : spent) {
       spdlog::info("{}: time budget of {} min spent at step {}", o.label, o.minutes, step);
       break;
     }
     opt.zero_grad();
-    StepOutput out = task.compute_loss(step);
+    StepOutput out;
+    {
+      std::optional<core::BatchShardGuard> shard;
+      if (dp) shard.emplace(dp->shard());
+      out = task.compute_loss(step);
+    }
     if (!out.loss.defined() || out.loss.numel() != 1)
       throw Error(o.label + ": compute_loss must return a scalar loss (step " + std::to_string(step) + ")");
-    const double loss = out.loss.item<double>();
+    out.loss.backward();
+    // The global batch's loss (the mean of the ranks' equal-sized shards), then the same gradients everywhere.
+    const double loss = dp ? dp->mean({out.loss.item<double>()})[0] : out.loss.item<double>();
     if (!std::isfinite(loss))
       throw Error(o.label + ": loss is not finite at step " + std::to_string(step) + "; lower the lr or check the data");
-    out.loss.backward();
+    if (dp) dp->average_gradients();
     const double grad_norm = opt.step(step);
     task.after_step(step);
     ++step;
-    samples += out.samples;
+    samples += out.samples * world;
     summary.losses.push_back(loss);
     summary.last_loss = loss;
 
-    // Log: the loss terms plus lr, gradient norm and throughput.
+    // Log: the loss terms plus lr, gradient norm and throughput (each term's mean over the ranks).
     if (o.log_every > 0 && (step % o.log_every == 0 || step == o.max_steps)) {
       auto values = out.metrics;
+      if (dp) {
+        std::vector<double> v;
+        for (const auto& kv : values) v.push_back(kv.second);
+        v = dp->mean(v);
+        size_t i = 0;
+        for (auto& kv : values) kv.second = v[i++];
+        values["comm_share"] = (dp->comm_seconds() - comm0) / std::max(1e-9, elapsed());
+      }
       values["loss"] = loss;
       values["lr"] = opt.base_lr(step - 1);
       values["grad_norm"] = grad_norm;
       values["samples_per_s"] = samples / std::max(1e-9, elapsed());
-      metrics.log(step, values);
+      if (metrics) metrics->log(step, values);
     }
     if (o.on_step) o.on_step(step);
     const bool scheduled = o.checkpoint_every > 0 && step % o.checkpoint_every == 0 && step < o.max_steps;
-    if (scheduled) summary.last_checkpoint = save_step(task, opt, o, cfg, step);
-    // SIGINT / SIGTERM: keep the step just finished, then stop (interrupt.h).
-    if (core::stop_signal()) {
-      if (!scheduled) summary.last_checkpoint = save_step(task, opt, o, cfg, step);
+    if (scheduled) summary.last_checkpoint = save(step);
+    // SIGINT / SIGTERM (on any rank): keep the step just finished, then stop (interrupt.h).
+    const int signal = core::stop_signal();
+    if (dp ? dp->any(signal != 0) : signal != 0) {
+      if (!scheduled) summary.last_checkpoint = save(step);
+      if (dp) dp->group().barrier();
       spdlog::warn("{}: stopping at step {}; checkpoint {} (rerun the same command to resume)", o.label, step,
                    summary.last_checkpoint);
-      core::check_stop();
+      throw core::Interrupted(signal != 0 ? signal : SIGTERM);
     }
-    char post[96];
-    std::snprintf(post, sizeof(post), "loss %.4f", loss);
-    bar.update(1, post);
+    if (bar) {
+      char post[96];
+      std::snprintf(post, sizeof(post), "loss %.4f", loss);
+      bar->update(1, post);
+    }
   }
-  bar.finish();
+  if (bar) bar->finish();
   summary.seconds = elapsed();
   summary.end_step = step;
   summary.samples_per_second = samples / std::max(1e-9, summary.seconds);
   summary.reached_max_steps = step >= o.max_steps;
-  // Final checkpoint unless this exact step is already saved.
-  if (step != resumed.step || !resume_from) summary.last_checkpoint = save_step(task, opt, o, cfg, step);
+  if (dp) summary.comm_share = (dp->comm_seconds() - comm0) / std::max(1e-9, summary.seconds);
+  // Final checkpoint unless this exact step is already saved; the other ranks wait until it is on disk.
+  if (step != resumed.step || !resume_from) summary.last_checkpoint = save(step);
+  if (dp) dp->group().barrier();
   spdlog::info("{}: stopped at step {} (loss {:.4f}, {:.2f} samples/s), checkpoint {}", o.label, step,
                summary.last_loss, summary.samples_per_second, summary.last_checkpoint);
   return summary;

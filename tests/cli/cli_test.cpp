@@ -5,6 +5,8 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 #include <string>
 #include <vector>
 
@@ -159,6 +161,33 @@ TEST(Cli, SigintStopsCollectCleanlyWithExitCode130) {
   EXPECT_FALSE(fs::exists(stale));
   for (const auto& e : fs::directory_iterator(dir))
     EXPECT_EQ(e.path().filename().string().find(".tmp."), std::string::npos) << "left behind: " << e.path();
+  fs::remove_all(dir);
+}
+
+// `train ... --nproc 2`: the command runs itself as two Gloo ranks; rank 0 alone writes the run folder and prints, the
+// checkpoint remembers the world size, and resuming it alone is refused with the way to resume it.
+TEST(Cli, TrainWithNprocRunsTwoRanksAndRefusesAResumeOfAnotherSize) {
+  const std::string dir = scratch("nproc");
+  fs::create_directories(dir);
+  const std::string data = dir + "/bowl.hdf5", out = dir + "/ae";
+  ASSERT_EQ(run("collect --task bowl_plate --episodes 1 --out " + data).exit_code, 0);
+  const CliRun two = run("train autoencoder --preset tiny --data " + data + " --nproc 2 --max-steps 3 --out " + out, 300);
+  ASSERT_EQ(two.exit_code, 0) << two.out;
+  EXPECT_NE(two.out.find("autoencoder: " + out + "/autoencoder.safetensors"), std::string::npos) << two.out;
+  std::ifstream log(out + "/log.txt");
+  const std::string text((std::istreambuf_iterator<char>(log)), std::istreambuf_iterator<char>());
+  EXPECT_NE(text.find("data-parallel over 2 ranks"), std::string::npos) << text;
+  std::ifstream metrics(out + "/metrics.jsonl");
+  int lines = 0;
+  for (std::string line; std::getline(metrics, line);) ++lines;
+  EXPECT_EQ(lines, 1);  // the last step's line (log_every 20), from rank 0 only
+  const CliRun alone = run("train autoencoder --preset tiny --data " + data + " --max-steps 5 --out " + out, 300);
+  EXPECT_EQ(alone.exit_code, 1) << alone.out;
+  EXPECT_NE(alone.out.find("resume with --nproc 2"), std::string::npos) << alone.out;
+  // A rank that fails on its input fails the launch with its exit code and its message.
+  const CliRun bad = run("train autoencoder --preset tiny --data " + dir + "/missing.hdf5 --nproc 2 --out " + dir + "/bad", 300);
+  EXPECT_EQ(bad.exit_code, 1) << bad.out;
+  EXPECT_NE(bad.out.find("missing.hdf5"), std::string::npos) << bad.out;
   fs::remove_all(dir);
 }
 

@@ -25,7 +25,9 @@
 #include "memoryvam/train/embed.h"
 #include "memoryvam/train/stage1.h"
 #include "memoryvam/train/stage2.h"
+#include "memoryvam/dist/process_group.h"
 #include "support/fixture.h"
+#include "support/ranks.h"
 #include "train/synthetic_data.h"
 
 namespace mvam::train {
@@ -519,6 +521,82 @@ TEST_F(TrainStages, StagesOnPreloadedDataMatchTheFileVersions) {
 
 // The probe logs the sampled-action error on fixed windows with the step's metrics, and a probe interval that
 // would never be logged is refused.
+/// Max |a − b| over the model weights of two checkpoints (which must hold the same tensors).
+double max_weight_diff(const std::string& a, const std::string& b) {
+  const core::TensorFile fa = core::read_safetensors(a), fb = core::read_safetensors(b);
+  double worst = 0;
+  std::string where;
+  size_t n = 0;
+  for (const auto& [k, v] : fa.tensors) {
+    if (k.rfind("model/", 0) != 0) continue;
+    EXPECT_TRUE(fb.tensors.count(k)) << k;
+    if (!fb.tensors.count(k)) continue;
+    const double d = mvam::test::max_abs_diff(v, fb.tensors.at(k));
+    if (d > worst) worst = d, where = k;
+    ++n;
+  }
+  EXPECT_GT(n, 0u);
+  std::printf("%s vs %s: largest difference %.3g in %s\n", a.c_str(), b.c_str(), worst, where.c_str());
+  return worst;
+}
+
+// Data-parallel (dist/): two Gloo ranks of batch 2 end where one process of batch 4 ends, after Stage 1's two phases
+// (4 memoryless steps, then 5 memory steps warm-started from them) and 5 Stage 2 steps of the full variant.
+// Stage 1 runs at AdamW ε = 1e-6 instead of 1e-8: the UNet has weights whose gradient is zero but for rounding (the
+// per-channel constants a GroupNorm takes out again: conv and time-embedding biases, the time MLP), and AdamW's
+// m / (√v + ε) turns a rounding-level gradient into a step of up to ±lr whose sign follows the summation order; at
+// ε = 1e-8 those weights ended up to 6.7e-4 apart (lr = 1e-3) while every logged loss agreed to 1e-7, at ε = 1e-6
+// 7.3e-6. Stage 2 (which has no such weights) keeps ε = 1e-8: 6.9e-7.
+TEST_F(TrainStages, DataParallelRanksEndWhereOneProcessWithTheirJointBatchEnds) {
+  auto with_batch = [](int64_t b) {
+    core::Config c = cfg();
+    c.set("stage1.batch_size=" + std::to_string(b));
+    c.set("stage2.batch_size=" + std::to_string(b));
+    c.set("stage1.adam_eps=1e-6");
+    return c;
+  };
+  RunBudget five;
+  five.max_steps = 5;
+  const std::string s1_one = dir_->file("dp_s1_one"), s1_two = dir_->file("dp_s1_two");
+  const std::string s2_one = dir_->file("dp_s2_one"), s2_two = dir_->file("dp_s2_two");
+  run_stage1(with_batch(4), files_, ae_, s1_one, five);
+  const std::string stage1 = resolve_stage1_checkpoint(s1_one, cfg());
+  run_stage2(with_batch(4), files_, stage1, s2_one, five);
+
+  const auto codes = mvam::test::run_ranks(2, [&](int, const dist::World& w) {
+    RunBudget b = five;
+    b.group = dist::ProcessGroup::connect(w);
+    run_stage1(with_batch(2), files_, ae_, s1_two, b);
+    run_stage2(with_batch(2), files_, stage1, s2_two, b);  // from the one-process Stage 1, like the reference
+    return 0;
+  });
+  ASSERT_EQ(codes, (std::vector<int>{0, 0}));
+  for (const char* phase : {"memoryless", "memory"}) {
+    const std::string one = *latest_checkpoint(s1_one + "/" + phase), two = *latest_checkpoint(s1_two + "/" + phase);
+    EXPECT_EQ(core::read_checkpoint_info(one).step, core::read_checkpoint_info(two).step) << phase;
+    const double d = max_weight_diff(one, two);
+    std::printf("stage1 %s: max weight difference %.3g\n", phase, d);
+    EXPECT_LE(d, 1e-5) << phase;
+  }
+  const double d2 = max_weight_diff(*latest_checkpoint(s2_one), *latest_checkpoint(s2_two));
+  std::printf("stage2: max weight difference %.3g\n", d2);
+  EXPECT_LE(d2, 1e-5);
+  // The logged losses of the two runs agree as well.
+  auto losses = [](const std::string& dir) {
+    std::vector<double> v;
+    std::ifstream in(dir + "/metrics.jsonl");
+    for (std::string line; std::getline(in, line);) v.push_back(nlohmann::json::parse(line)["loss"].get<double>());
+    return v;
+  };
+  for (const std::string& run : {s1_one + "/memoryless|" + s1_two + "/memoryless", s1_one + "/memory|" + s1_two + "/memory",
+                                 s2_one + "|" + s2_two}) {
+    const auto bar = run.find('|');
+    const auto a = losses(run.substr(0, bar)), b = losses(run.substr(bar + 1));
+    ASSERT_EQ(a.size(), b.size()) << run;
+    for (size_t i = 0; i < a.size(); ++i) EXPECT_NEAR(a[i], b[i], 1e-5 * std::max(1.0, std::abs(a[i]))) << run << " step " << i + 1;
+  }
+}
+
 TEST_F(TrainStages, Stage2ProbeLogsTheSampledActionError) {
   const std::string s1 = dir_->file("s1_probe");
   run_stage1(cfg(), files_, ae_, s1, {});

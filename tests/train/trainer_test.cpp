@@ -1,4 +1,6 @@
 // Training harness: optimizer groups, frozen parameters, warm-up, checkpoint resume, warm start.
+#include <chrono>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 
@@ -7,6 +9,7 @@
 
 #include <torch/torch.h>
 
+#include "memoryvam/core/batch_shard.h"
 #include "memoryvam/core/checkpoint.h"
 #include "memoryvam/core/config.h"
 #include "memoryvam/core/error.h"
@@ -17,6 +20,7 @@
 #include "memoryvam/train/optimizer.h"
 #include "memoryvam/train/trainer.h"
 #include "support/fixture.h"
+#include "support/ranks.h"
 
 namespace mvam::train {
 namespace {
@@ -331,6 +335,148 @@ TEST(TrainTrainer, TimeBudgetStopsAndCheckpoints) {
   EXPECT_FALSE(s.reached_max_steps);
   EXPECT_GT(s.end_step, 0);
   EXPECT_EQ(core::read_checkpoint_info(s.last_checkpoint).step, s.end_step);
+}
+
+// Data-parallel: a regression whose batch is drawn as batch rows (core/batch_shard.h), so that two ranks of 8 see
+// exactly the 16 rows one process sees.
+struct ShardedToyTask : TrainTask {
+  ShardedToyTask() : model(/*with_memory=*/false) {}
+  torch::nn::Module& module() override { return *model; }
+  std::vector<ParamGroup> param_groups() override { return group_parameters(*model, {}); }
+  StepOutput compute_loss(int64_t step) override {
+    model->eval();  // no dropout (its masks are not batch-row draws)
+    auto gen = at::detail::createCPUGenerator(1000 + static_cast<uint64_t>(step));
+    const at::Tensor x = core::shard_randn({batch, 4}, gen, at::kFloat);
+    const at::Tensor noisy = x + 0.01 * core::shard_randn({batch, 4}, c10::nullopt, at::kFloat);  // global RNG
+    StepOutput out;
+    out.loss = torch::mse_loss(model(noisy), x.sum(1, true).sin());
+    out.samples = batch;
+    return out;
+  }
+  Toy model;
+  int64_t batch = 16;
+};
+
+/// The toy's run options for a data-parallel test: 5 steps, a checkpoint every 2.
+TrainerOptions sharded_options(const std::string& dir, std::shared_ptr<dist::ProcessGroup> group = nullptr) {
+  TrainerOptions o;
+  o.run_dir = dir;
+  o.max_steps = 5;
+  o.checkpoint_every = 2;
+  o.log_every = 1;
+  o.optimizer.lr(1e-2).warmup_steps(2);
+  o.group = std::move(group);
+  return o;
+}
+
+at::Tensor flat_weights(torch::nn::Module& m) {
+  std::vector<at::Tensor> v;
+  for (const auto& p : m.parameters()) v.push_back(p.detach().reshape({-1}));
+  return torch::cat(v);
+}
+
+TEST(TrainDataParallel, TwoRanksOfEightEndWhereOneProcessOfSixteenEnds) {
+  mvam::test::TempDir single_dir, ranks_dir;
+  torch::manual_seed(5);
+  ShardedToyTask single;
+  const auto s = run_training(single, sharded_options(single_dir.path()), toy_config());
+  const at::Tensor expected = flat_weights(*single.model);
+
+  const auto codes = mvam::test::run_ranks(2, [&](int rank, const dist::World& w) {
+    auto group = dist::ProcessGroup::connect(w);
+    torch::manual_seed(5);
+    ShardedToyTask task;
+    task.batch = 8;
+    const auto r = run_training(task, sharded_options(ranks_dir.path(), group), toy_config());
+    // Same weights (to float rounding), the same logged losses, and the global batch's throughput.
+    const double diff = (flat_weights(*task.model) - expected).abs().max().item<double>();
+    double loss_diff = 0;
+    for (size_t i = 0; i < r.losses.size(); ++i) loss_diff = std::max(loss_diff, std::abs(r.losses[i] - s.losses[i]));
+    std::fprintf(stderr, "rank %d: max weight diff %.3g, max loss diff %.3g\n", rank, diff, loss_diff);
+    return diff <= 1e-6 && loss_diff <= 1e-6 && r.losses.size() == 5 && r.comm_share > 0 ? 0 : 10;
+  });
+  ASSERT_EQ(codes, (std::vector<int>{0, 0}));
+  // Rank 0 alone wrote: one metrics line per step, checkpoints that record the world size.
+  std::ifstream in(ranks_dir.file("metrics.jsonl"));
+  int lines = 0;
+  for (std::string line; std::getline(in, line);) {
+    ++lines;
+    EXPECT_TRUE(nlohmann::json::parse(line).contains("comm_share"));
+  }
+  EXPECT_EQ(lines, 5);
+  const auto info = core::read_checkpoint_info(*latest_checkpoint(ranks_dir.path()));
+  EXPECT_EQ(info.step, 5);
+  EXPECT_EQ(nlohmann::json::parse(info.extra_json)["world_size"].get<int64_t>(), 2);
+}
+
+TEST(TrainDataParallel, ARankThatDiesStopsTheOtherWithAnErrorWithinTheTimeout) {
+  mvam::test::TempDir dir;
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto codes = mvam::test::run_ranks(2, [&](int rank, const dist::World& w) {
+    dist::GroupOptions go;
+    go.timeout = std::chrono::seconds(20);
+    auto group = dist::ProcessGroup::connect(w, go);
+    ShardedToyTask task;
+    task.batch = 8;
+    TrainerOptions o = sharded_options(dir.path(), group);
+    o.max_steps = 50;
+    if (rank == 1) o.on_step = [](int64_t step) { if (step == 2) ::_exit(9); };
+    try {
+      run_training(task, o, toy_config());
+    } catch (const Error& e) {
+      return std::string(e.what()).find("another rank died") != std::string::npos ? 0 : 11;
+    }
+    return 12;
+  });
+  EXPECT_EQ(codes, (std::vector<int>{0, 9}));
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 60.0);
+}
+
+TEST(TrainDataParallel, ResumingWithAnotherWorldSizeIsRefusedWithTheReason) {
+  mvam::test::TempDir dir;
+  {
+    ShardedToyTask alone;
+    TrainerOptions o = sharded_options(dir.path());
+    o.max_steps = 2;
+    run_training(alone, o, toy_config());
+  }
+  const auto codes = mvam::test::run_ranks(2, [&](int, const dist::World& w) {
+    auto group = dist::ProcessGroup::connect(w);
+    ShardedToyTask task;
+    task.batch = 8;
+    try {
+      run_training(task, sharded_options(dir.path(), group), toy_config());
+    } catch (const Error& e) {
+      const std::string m = e.what();
+      return m.find("run of 1 process(es) and this run has 2") != std::string::npos &&
+                     m.find("--nproc 1") != std::string::npos
+                 ? 0
+                 : 11;
+    }
+    return 12;
+  });
+  EXPECT_EQ(codes, (std::vector<int>{0, 0}));
+  EXPECT_EQ(core::read_checkpoint_info(*latest_checkpoint(dir.path())).step, 2);  // nothing was overwritten
+}
+
+TEST(TrainDataParallel, AStopSignalOnOneRankStopsEveryRankAtTheSameCheckpoint) {
+  mvam::test::TempDir dir;
+  const auto codes = mvam::test::run_ranks(2, [&](int rank, const dist::World& w) {
+    auto group = dist::ProcessGroup::connect(w);
+    ShardedToyTask task;
+    task.batch = 8;
+    TrainerOptions o = sharded_options(dir.path(), group);
+    o.max_steps = 50;
+    if (rank == 1) o.on_step = [](int64_t step) { if (step == 3) core::request_stop_for_test(SIGINT); };
+    try {
+      run_training(task, o, toy_config());
+    } catch (const core::Interrupted& e) {
+      return 40 + rank;
+    }
+    return 12;
+  });
+  EXPECT_EQ(codes, (std::vector<int>{40, 41}));
+  EXPECT_EQ(core::read_checkpoint_info(*latest_checkpoint(dir.path())).step, 3);
 }
 
 TEST(TrainFlopCount, CountsMatmulsByHand) {

@@ -4,10 +4,15 @@
 #include <string>
 #include <vector>
 
+#include <spdlog/spdlog.h>
+
 #include "commands.h"
 #include "memoryvam/core/matmul_peak.h"
 #include "memoryvam/core/atomic_file.h"
+#include "memoryvam/core/error.h"
 #include "memoryvam/core/log.h"
+#include "memoryvam/dist/launcher.h"
+#include "memoryvam/dist/process_group.h"
 #include "memoryvam/train/autoencoder_trainer.h"
 #include "memoryvam/train/stage1.h"
 #include "memoryvam/train/stage2.h"
@@ -24,6 +29,10 @@ struct TrainArgs {
   std::string variant;
   int64_t max_steps = 0;
   double minutes = 0.0;
+  int nproc = 1;
+  double dist_timeout_s = 300.0;
+  /// This process's ranks (null alone); set by start().
+  std::shared_ptr<dist::ProcessGroup> group;
   void add_to(CLI::App* cmd, const std::string& default_out) {
     preset.add_to(cmd);
     out = default_out;
@@ -33,13 +42,54 @@ struct TrainArgs {
         ->check(positive_number());
     cmd->add_option("--minutes", minutes, "wall-clock budget of this invocation; checkpoints and stops when spent")
         ->check(positive_number());
+    cmd->add_option("--nproc", nproc, "train as N data-parallel processes on this machine (batch sizes are per process)")
+        ->check(CLI::Range(1, 1024));
+    cmd->add_option("--dist-timeout", dist_timeout_s, "seconds a data-parallel rank waits for the others")
+        ->check(positive_number())
+        ->capture_default_str();
   }
+  /// Starts the run: with --nproc N > 1 outside a launched world this process becomes the launcher of N ranks and
+  /// returns false (the ranks did the work); under torchrun's or the launcher's environment it joins the world.
+  /// Rank 0 alone logs to the run folder and prints results.
+  bool start() {
+    (void)config();  // a bad preset or --set fails here, once, before any rank starts
+    const dist::World w = dist::World::from_env();
+    if (nproc > 1 && !w.distributed()) {
+      const int code = dist::launch_local(dist::this_process_arguments(), nproc);
+      if (code != 0) throw CLI::RuntimeError(code);
+      return false;
+    }
+    if (w.distributed()) {
+      if (nproc > 1 && nproc != w.size)
+        throw mvam::Error("--nproc " + std::to_string(nproc) + " but WORLD_SIZE=" + std::to_string(w.size) +
+                    "; give one or the other");
+      dist::GroupOptions go;
+      go.timeout = std::chrono::milliseconds(static_cast<int64_t>(dist_timeout_s * 1000));
+      group = dist::ProcessGroup::connect(w, go);
+    }
+    if (w.is_writer()) {
+      core::make_dirs(out);
+      core::add_log_file(out + "/log.txt");
+    } else {
+      // The other ranks print warnings and errors only, marked with their rank.
+      spdlog::default_logger()->set_pattern("[%H:%M:%S] rank " + std::to_string(w.rank) + " %^%l%$ %v");
+      spdlog::set_level(spdlog::level::warn);
+    }
+    return true;
+  }
+  bool writer() const { return !group || group->rank() == 0; }
   core::Config config() const {
     core::Config cfg = preset.resolve();
     if (!variant.empty()) cfg.set("run.variant=\"" + variant + "\"");
     return cfg;
   }
-  train::RunBudget budget() const { return {max_steps, minutes}; }
+  train::RunBudget budget() const {
+    train::RunBudget b;
+    b.max_steps = max_steps;
+    b.minutes = minutes;
+    b.group = group;
+    return b;
+  }
 
   /// What the Stage 1 and Stage 2 commands add: the file they start from (required) and --variant.
   std::string input;
@@ -48,11 +98,6 @@ struct TrainArgs {
     cmd->add_option("--variant", variant, "none, pathway1, pathway2 or full (default: the preset's run.variant)");
   }
 };
-
-void start_log(const std::string& out) {
-  core::make_dirs(out);
-  core::add_log_file(out + "/log.txt");
-}
 
 }  // namespace
 
@@ -66,9 +111,10 @@ void add_train_command(CLI::App& app) {
     auto a = std::make_shared<TrainArgs>();
     a->add_to(cmd, "runs/autoencoder");
     cmd->callback([a] {
-      start_log(a->out);
+      if (!a->start()) return;
       auto r = train::run_autoencoder_training(a->config(), train::expand_dataset_paths(a->data), a->out, a->budget());
-      std::printf("autoencoder: %s (steps %lld, reconstruction MSE %.5f, latent scale %.4f)\n", r.weights_path.c_str(),
+      if (a->writer())
+        std::printf("autoencoder: %s (steps %lld, reconstruction MSE %.5f, latent scale %.4f)\n", r.weights_path.c_str(),
                   static_cast<long long>(r.summary.end_step), r.eval_recon_mse, r.latent_scale);
     });
   }
@@ -82,10 +128,11 @@ void add_train_command(CLI::App& app) {
     auto flops = std::make_shared<bool>(false);
     cmd->add_flag("--count-flops", *flops, "count the FLOPs of a training step of each phase and report GFLOP/s");
     cmd->callback([a, flops] {
-      start_log(a->out);
+      if (!a->start()) return;
       train::RunBudget budget = a->budget();
       budget.count_flops = *flops;
       auto r = train::run_stage1(a->config(), train::expand_dataset_paths(a->data), a->input, a->out, budget);
+      if (!a->writer()) return;
       std::printf("stage1: memoryless %s\nstage1: final %s\n", r.memoryless_checkpoint.c_str(), r.final_checkpoint.c_str());
       // Throughput of the steps this invocation took, and what share of this machine's matmul rate that is.
       const double peak = *flops ? core::measure_matmul_peak().gflops : 0.0;
@@ -114,11 +161,12 @@ void add_train_command(CLI::App& app) {
     a->add_to(cmd, "runs/stage2");
     a->add_stage_options(cmd, "--stage1", "Stage 1 checkpoint, or a Stage 1 run folder");
     cmd->callback([a] {
-      start_log(a->out);
+      if (!a->start()) return;
       core::Config cfg = a->config();
       const std::string ckpt = train::resolve_stage1_checkpoint(a->input, cfg);
       auto r = train::run_stage2(cfg, train::expand_dataset_paths(a->data), ckpt, a->out, a->budget());
-      std::printf("stage2: %s (steps %lld, loss %.4f)\n", r.last_checkpoint.c_str(), static_cast<long long>(r.end_step),
+      if (a->writer())
+        std::printf("stage2: %s (steps %lld, loss %.4f)\n", r.last_checkpoint.c_str(), static_cast<long long>(r.end_step),
                   r.last_loss);
     });
   }

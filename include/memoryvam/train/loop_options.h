@@ -27,10 +27,10 @@ void read_loop_options(const core::Config& cfg, const std::string& prefix, Optio
 }
 
 /// The training loop's options for one run of a trainer: the trainer's cadence and optimizer, with this run's folder,
-/// step budget, wall-clock budget and progress label.
+/// step budget, wall-clock budget, progress label and, for a data-parallel run, its ranks.
 template <class Options>
 TrainerOptions trainer_options(const Options& o, const std::string& run_dir, int64_t max_steps, double minutes,
-                               const std::string& label) {
+                               const std::string& label, std::shared_ptr<dist::ProcessGroup> group) {
   TrainerOptions t;
   t.run_dir = run_dir;
   t.max_steps = max_steps;
@@ -39,6 +39,7 @@ TrainerOptions trainer_options(const Options& o, const std::string& run_dir, int
   t.log_every = o.log_every;
   t.optimizer = o.optimizer;
   t.label = label;
+  t.group = std::move(group);
   return t;
 }
 

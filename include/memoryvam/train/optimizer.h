@@ -64,7 +64,7 @@ struct OptimizerOptions {
   /// Global gradient-norm clip (0: off).
   TORCH_ARG(double, grad_clip) = 1.0;
  public:  // TORCH_ARG leaves the access private
-  /// Reads lr, weight_decay, warmup_steps, grad_clip from `section` (missing keys keep the defaults) and
+  /// Reads lr, weight_decay, warmup_steps, grad_clip, adam_eps from `section` (missing keys keep the defaults) and
   /// validates: lr > 0, weight_decay >= 0, 0 <= betas < 1, warmup >= 0, grad_clip >= 0.
   static OptimizerOptions from(const core::Config& cfg, const std::string& section);
   void validate() const;

@@ -45,6 +45,8 @@ struct RunBudget {
   double minutes = 0.0;
   /// Count the FLOPs of one training step of each phase (train/flop_count.h) and report them.
   bool count_flops = false;
+  /// The ranks of a data-parallel run (null: this process alone); batch sizes are per rank.
+  std::shared_ptr<dist::ProcessGroup> group;
 };
 
 /// FLOPs of one Stage 1 training step, from the profiler's count of one forward: step ≈ 3 × (forward without the

@@ -15,9 +15,15 @@
 // Starting again in a folder that has checkpoints resumes from the newest one: weights, AdamW moments, step,
 // the CPU RNG and the task state are restored, metrics lines past the checkpoint's step are dropped, and the run
 // continues to the same losses an uninterrupted run reaches (tested bit-exactly on CPU).
+//
+// Data-parallel (TrainerOptions::group set): every rank runs this loop on its rows of each global batch
+// (core::BatchShard), gradients are averaged over the ranks before the optimizer step, and the ranks agree on the
+// loss, the metrics and when to stop; rank 0 alone writes config.toml, metrics.jsonl and checkpoints (which record
+// the world size: a resume with another is refused). The run folder must be visible to every rank.
 #include <cstdint>
 #include <functional>
 #include <map>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -25,6 +31,7 @@
 #include <torch/nn/module.h>
 
 #include "memoryvam/core/config.h"
+#include "memoryvam/dist/process_group.h"
 #include "memoryvam/train/optimizer.h"
 
 namespace mvam::train {
@@ -75,6 +82,8 @@ struct TrainerOptions {
   /// Label of the progress bar.
   std::string label = "train";
   OptimizerOptions optimizer;
+  /// The ranks of a data-parallel run (null: this process alone).
+  std::shared_ptr<dist::ProcessGroup> group;
   /// Test hook: called after each step with the step count reached; throwing from it simulates a kill.
   std::function<void(int64_t)> on_step;
 };
@@ -84,7 +93,9 @@ struct TrainSummary {
   int64_t end_step = 0;    ///< steps taken in total
   double last_loss = 0.0;
   double seconds = 0.0;    ///< wall time of this invocation's loop
-  double samples_per_second = 0.0;
+  double samples_per_second = 0.0;  ///< over all ranks
+  /// Share of the loop's wall time this rank spent in collectives (0 alone).
+  double comm_share = 0.0;
   std::string last_checkpoint;
   std::vector<double> losses;  ///< loss of every step taken in this invocation, in order
   bool reached_max_steps = false;
