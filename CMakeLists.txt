@@ -13,6 +13,10 @@ endif()
 option(MVAM_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(MVAM_BUILD_BENCH "Build the Google Benchmark programs" ON)
 option(MVAM_USE_CCACHE "Compile through ccache when it is installed" ON)
+# OFF: the model, training, policy and server areas only (libtorch, HDF5 and the header libraries), for a GPU machine
+# that has PyTorch but not MuJoCo, EGL/OSMesa, FFmpeg, PLplot or libpng: no sim, collect or eval area, and the CLI
+# without the commands that run the simulator (collect, eval, demo, ...).
+option(MVAM_WITH_SIM "Build the simulator, collection and evaluation areas and their commands" ON)
 
 # ccache must tolerate precompiled headers, or every PCH user misses the cache.
 find_program(CCACHE_PROGRAM ccache)
@@ -53,16 +57,20 @@ mvam_area(diffusion DEPS nn)
 mvam_area(backbone DEPS memory diffusion LIBS ZLIB::ZLIB)
 mvam_area(policy DEPS backbone)
 mvam_area(data DEPS core LIBS mvam::hdf5)
-mvam_area(sim NO_PCH DEPS core LIBS mujoco::mujoco mvam::gl mvam::av PNG::PNG)
-# collect: the scripted experts' demonstrations written as datasets, used by `memoryvam collect` and the pipeline.
-mvam_area(collect DEPS sim data)
+if(MVAM_WITH_SIM)
+  mvam_area(sim NO_PCH DEPS core LIBS mujoco::mujoco mvam::gl mvam::av PNG::PNG)
+  # collect: the scripted experts' demonstrations written as datasets, used by `memoryvam collect` and the pipeline.
+  mvam_area(collect DEPS sim data)
+endif()
 mvam_area(train DEPS policy data dist)
 # serve: the wire codec and the client library are libtorch-free libraries of their own, so a robot process links
 # them without libtorch; the server itself is the area library over policy.
 # eval's served rollouts (the example robot loop) use the client.
 mvam_torch_free_library(mvam_serve_wire serve/wire LIBS msgpackc-cxx Boost::headers)
 mvam_torch_free_library(mvam_serve_client serve/client LIBS mvam_serve_wire)
-mvam_area(eval DEPS train sim collect metrics nn mvam::plot mvam_serve_client)
+if(MVAM_WITH_SIM)
+  mvam_area(eval DEPS train sim collect metrics nn mvam::plot mvam_serve_client)
+endif()
 mvam_area(serve DEPS policy mvam_serve_client)
 
 # The one library target users link: every area that has sources.

@@ -1,5 +1,8 @@
 # Google Benchmark micro-benchmarks: bench/<area>_bench.cpp, one program each.
 file(GLOB bench_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_bench.cpp)
+if(NOT MVAM_WITH_SIM)
+  list(REMOVE_ITEM bench_srcs ${CMAKE_CURRENT_SOURCE_DIR}/sim_bench.cpp)
+endif()
 foreach(src IN LISTS bench_srcs)
   get_filename_component(name ${src} NAME_WE)
   add_executable(mvam_${name} ${src})

@@ -10,8 +10,10 @@ find_package(spdlog REQUIRED)
 find_package(nlohmann_json REQUIRED)
 find_package(tomlplusplus REQUIRED)
 find_package(CLI11 REQUIRED)
-find_package(mujoco REQUIRED)
-find_package(PNG REQUIRED)
+if(MVAM_WITH_SIM)
+  find_package(mujoco REQUIRED)
+  find_package(PNG REQUIRED)
+endif()
 # zlib reads OpenAI's gzipped CLIP merges file (bpe_simple_vocab_16e6.txt.gz); libpng depends on it anyway.
 find_package(ZLIB REQUIRED)
 find_package(Threads REQUIRED)
@@ -23,21 +25,24 @@ add_library(mvam::hdf5 INTERFACE IMPORTED)
 target_include_directories(mvam::hdf5 INTERFACE ${HDF5_INCLUDE_DIRS})
 target_link_libraries(mvam::hdf5 INTERFACE ${HDF5_C_LIBRARIES})
 
-# Headless GL: EGL surfaceless (preferred) and OSMesa (fallback); MuJoCo loads GL functions itself.
-pkg_check_modules(EGL REQUIRED IMPORTED_TARGET egl)
-pkg_check_modules(OSMESA REQUIRED IMPORTED_TARGET osmesa)
-add_library(mvam::gl INTERFACE IMPORTED)
-target_link_libraries(mvam::gl INTERFACE PkgConfig::EGL PkgConfig::OSMESA)
+# The simulator's and the reports' libraries (MVAM_WITH_SIM).
+if(MVAM_WITH_SIM)
+  # Headless GL: EGL surfaceless (preferred) and OSMesa (fallback); MuJoCo loads GL functions itself.
+  pkg_check_modules(EGL REQUIRED IMPORTED_TARGET egl)
+  pkg_check_modules(OSMESA REQUIRED IMPORTED_TARGET osmesa)
+  add_library(mvam::gl INTERFACE IMPORTED)
+  target_link_libraries(mvam::gl INTERFACE PkgConfig::EGL PkgConfig::OSMESA)
 
-# MP4 writing through FFmpeg's libraries.
-pkg_check_modules(AV REQUIRED IMPORTED_TARGET libavcodec libavformat libavutil libswscale)
-add_library(mvam::av INTERFACE IMPORTED)
-target_link_libraries(mvam::av INTERFACE PkgConfig::AV)
+  # MP4 writing through FFmpeg's libraries.
+  pkg_check_modules(AV REQUIRED IMPORTED_TARGET libavcodec libavformat libavutil libswscale)
+  add_library(mvam::av INTERFACE IMPORTED)
+  target_link_libraries(mvam::av INTERFACE PkgConfig::AV)
 
-# PNG plots through PLplot's C API (cairo driver).
-pkg_check_modules(PLPLOT REQUIRED IMPORTED_TARGET plplot)
-add_library(mvam::plot INTERFACE IMPORTED)
-target_link_libraries(mvam::plot INTERFACE PkgConfig::PLPLOT)
+  # PNG plots through PLplot's C API (cairo driver).
+  pkg_check_modules(PLPLOT REQUIRED IMPORTED_TARGET plplot)
+  add_library(mvam::plot INTERFACE IMPORTED)
+  target_link_libraries(mvam::plot INTERFACE PkgConfig::PLPLOT)
+endif()
 
 if(MVAM_BUILD_TESTS)
   find_package(GTest REQUIRED)

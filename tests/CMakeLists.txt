@@ -1,13 +1,22 @@
-include(GoogleTest)
-
-# Every test gets two labels: its kind and its area or program (`ctest -L parity`, `ctest -L memory`).
-# gtest_discover_tests writes list-valued labels unquoted, so a script run after its discovery scripts re-applies
-# them (cmake/MvamTestLabels.cmake.in).
-function(mvam_fix_test_labels exe)
-  set(MVAM_LABELS_EXE ${exe})
-  set(MVAM_LABELS_DIR ${CMAKE_CURRENT_BINARY_DIR})
-  configure_file(${PROJECT_SOURCE_DIR}/cmake/MvamTestLabels.cmake.in ${CMAKE_CURRENT_BINARY_DIR}/${exe}_labels.cmake @ONLY)
-  set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES ${CMAKE_CURRENT_BINARY_DIR}/${exe}_labels.cmake)
+# One CTest test per GoogleTest suite (cmake/MvamSuiteTests.cmake.in says why): the program lists its suites after it
+# is linked, and a script CTest runs turns the list into tests labelled by kind and area (`ctest -L parity`,
+# `ctest -L memory`, `ctest -R train.TrainStages`).
+function(mvam_add_suites exe area kind)
+  cmake_parse_arguments(A "" "TIMEOUT" "" ${ARGN})
+  if(NOT A_TIMEOUT)
+    set(A_TIMEOUT 1500)
+  endif()
+  set(MVAM_SUITES_EXE ${exe})
+  set(MVAM_SUITES_AREA ${area})
+  set(MVAM_SUITES_KIND ${kind})
+  set(MVAM_SUITES_TIMEOUT ${A_TIMEOUT})
+  set(MVAM_SUITES_LIST ${CMAKE_CURRENT_BINARY_DIR}/${exe}_suites.txt)
+  set(MVAM_SUITES_EXE_PATH ${CMAKE_CURRENT_BINARY_DIR}/${exe})
+  add_custom_command(TARGET ${exe} POST_BUILD
+      COMMAND ${exe} --gtest_list_tests > ${MVAM_SUITES_LIST}
+      WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} VERBATIM)
+  configure_file(${PROJECT_SOURCE_DIR}/cmake/MvamSuiteTests.cmake.in ${CMAKE_CURRENT_BINARY_DIR}/${exe}_suites.cmake @ONLY)
+  set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES ${CMAKE_CURRENT_BINARY_DIR}/${exe}_suites.cmake)
 endfunction()
 
 # One test program per area (tests/<area>/*_test.cpp), linked against that area only.
@@ -28,37 +37,26 @@ foreach(area IN LISTS MVAM_AREAS)
   if(NOT no_pch)
     mvam_use_pch(${exe})
   endif()
-  set(base_label unit)
+  set(kind unit)
   if(area STREQUAL "sim")
-    set(base_label sim)
+    set(kind sim)
   endif()
-  gtest_discover_tests(${exe} DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
-      WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
-      TEST_FILTER "-*Parity*:*Slow*" PROPERTIES LABELS "${base_label};${area}")
-  gtest_discover_tests(${exe} DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
-      WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
-      TEST_FILTER "*Parity*-*Slow*" PROPERTIES LABELS "parity;${area}")
-  gtest_discover_tests(${exe} DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
-      WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
-      TEST_FILTER "*Slow*" PROPERTIES LABELS "slow;${area}" TIMEOUT 1800)
-  mvam_fix_test_labels(${exe})
+  mvam_add_suites(${exe} ${area} ${kind})
 endforeach()
 
-# The command line itself (tests/cli/): runs the built `memoryvam` binary.
-if(TARGET memoryvam_cli)
+# The command line itself (tests/cli/): runs the built `memoryvam` binary (its datasets come from `collect`).
+if(TARGET memoryvam_cli AND MVAM_WITH_SIM)
   add_executable(mvam_test_cli ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.cpp)
   target_link_libraries(mvam_test_cli PRIVATE GTest::gtest GTest::gtest_main nlohmann_json::nlohmann_json)
   target_compile_definitions(mvam_test_cli PRIVATE MVAM_CLI="$<TARGET_FILE:memoryvam_cli>" MVAM_PYTHON="/usr/bin/python3"
                                                    MVAM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   add_dependencies(mvam_test_cli memoryvam_cli)
-  gtest_discover_tests(mvam_test_cli DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
-      WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} PROPERTIES LABELS "unit;cli")
-  mvam_fix_test_labels(mvam_test_cli)
+  mvam_add_suites(mvam_test_cli cli unit)
 endif()
 
 # The policy server end to end (tests/serve_e2e/): the built `memoryvam serve` driven by scripts/policy_client.py,
 # and membench episodes through an in-process server against eval::run_rollouts (links eval and serve together).
-if(TARGET memoryvam_cli AND TARGET mvam_serve)
+if(TARGET memoryvam_cli AND TARGET mvam_serve AND TARGET mvam_eval)
   file(GLOB serve_e2e_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/serve_e2e/*_test.cpp)
   add_executable(mvam_test_serve_e2e ${serve_e2e_srcs})
   target_include_directories(mvam_test_serve_e2e PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
@@ -67,9 +65,7 @@ if(TARGET memoryvam_cli AND TARGET mvam_serve)
                                                           MVAM_PYTHON="/usr/bin/python3")
   mvam_use_pch(mvam_test_serve_e2e)
   add_dependencies(mvam_test_serve_e2e memoryvam_cli)
-  gtest_discover_tests(mvam_test_serve_e2e DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
-      WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} PROPERTIES LABELS "unit;serve" TIMEOUT 300)
-  mvam_fix_test_labels(mvam_test_serve_e2e)
+  mvam_add_suites(mvam_test_serve_e2e serve unit TIMEOUT 300)
 endif()
 
 # The serve wire codec without libtorch (tests/serve_wire/): built with no precompiled header and linked against the
@@ -81,7 +77,5 @@ if(TARGET mvam_serve_client)
   target_compile_definitions(mvam_test_serve_wire PRIVATE MVAM_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
                                                           MVAM_PYTHON="/usr/bin/python3"
                                                           MVAM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-  gtest_discover_tests(mvam_test_serve_wire DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
-      WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} PROPERTIES LABELS "unit;serve")
-  mvam_fix_test_labels(mvam_test_serve_wire)
+  mvam_add_suites(mvam_test_serve_wire serve unit)
 endif()

@@ -28,7 +28,10 @@ TEST(SimEnv, HeadlessGlProbe) {
   EXPECT_FALSE(mujoco_version().empty());
 }
 
-TEST(SimEnv, OsmesaBackendRendersOrFailsWithAnError) {
+// A suite of its own, so CTest runs it in a process of its own: after MuJoCo 2.2.2 has failed to load GL through
+// OSMesa, its GL loader's state makes every later EGL context in the same process fail too (seen when SimEnv ran in
+// one process).
+TEST(SimOsmesa, BackendRendersOrFailsWithAnError) {
   // MuJoCo 2.2.2 may be unable to load GL through OSMesa; that must be an exception with a fix, not an exit.
   try {
     Env env("bowl_plate", {.resolution = 32, .gl_backend = "osmesa"});

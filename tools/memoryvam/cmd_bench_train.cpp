@@ -8,7 +8,10 @@
 #include <nlohmann/json.hpp>
 
 #include "commands.h"
+#ifdef MVAM_WITH_SIM
 #include "memoryvam/collect/demonstrations.h"
+#endif
+#include "memoryvam/core/error.h"
 #include "memoryvam/core/matmul_peak.h"
 #include "memoryvam/train/train_bench.h"
 #include "memoryvam/train/training_data.h"
@@ -38,6 +41,7 @@ void add_bench_train_command(CLI::App& app) {
     std::filesystem::path scratch;
     std::vector<std::string> files = *data;
     if (files.empty()) {
+#ifdef MVAM_WITH_SIM
       scratch = std::filesystem::temp_directory_path() / fmt::format("mvam_bench_train.{}", getpid());
       std::filesystem::create_directories(scratch);
       collect::CollectOptions co;
@@ -45,6 +49,9 @@ void add_bench_train_command(CLI::App& app) {
       co.resolution = static_cast<int>(cfg.get_or<int64_t>("sim.resolution", 64));
       files.push_back((scratch / "bowl_x3.hdf5").string());
       collect::collect_demonstrations("bowl_x3", files[0], co);
+#else
+      throw mvam::Error("bench train: this build has no simulator to make data with (-DMVAM_WITH_SIM=OFF); give --data");
+#endif
     } else {
       files = train::expand_dataset_paths(files);
     }

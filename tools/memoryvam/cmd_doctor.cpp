@@ -10,8 +10,10 @@
 #include "memoryvam/core/matmul_peak.h"
 #include "memoryvam/core/system_info.h"
 #include "memoryvam/data/hdf5_dataset.h"
+#ifdef MVAM_WITH_SIM
 #include "memoryvam/sim/env.h"
 #include "memoryvam/sim/gl_context.h"
+#endif
 
 namespace mvam::cli {
 
@@ -35,6 +37,7 @@ void add_doctor_command(CLI::App& app) {
     row("heap", core::allocator_settings().describe());
     row("HDF5", data::hdf5_version());
     row("CUDA", s.cuda_available ? fmt::format("available, {} device(s)", s.cuda_devices) : "not available (CPU only)");
+#ifdef MVAM_WITH_SIM
     // Simulation: MuJoCo's library version and whether a headless GL context can be made.
     row("MuJoCo", sim::mujoco_version());
     const auto gl = sim::probe_gl();
@@ -43,6 +46,9 @@ void add_doctor_command(CLI::App& app) {
       ++problems;
       fmt::print(stderr, "problem: {}\n", gl.error);
     }
+#else
+    row("simulator", "not built (-DMVAM_WITH_SIM=OFF): training, policy and server only");
+#endif
     if (s.blas.is_reference()) {
       ++problems;
       fmt::print(stderr, "problem: libtorch is using the reference BLAS (~20x slower); fix: apt-get install "

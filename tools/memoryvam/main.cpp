@@ -21,21 +21,24 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   mvam::cli::add_doctor_command(app);
   mvam::cli::add_info_command(app);
+  mvam::cli::add_train_command(app);
+  mvam::cli::add_embed_command(app);
+  mvam::cli::add_export_command(app);
+  mvam::cli::add_serve_command(app);
+  mvam::cli::add_bench_policy_command(app);
+#ifdef MVAM_WITH_SIM
+  // The commands that run the simulator or the evaluation (a -DMVAM_WITH_SIM=OFF build has none of them).
   mvam::cli::add_demo_command(app);
   mvam::cli::add_reproduce_command(app);
   mvam::cli::add_eval_command(app);
   mvam::cli::add_eval_video_command(app);
   mvam::cli::add_eval_gate_command(app);
-  mvam::cli::add_train_command(app);
   mvam::cli::add_train_gate_command(app);
-  mvam::cli::add_embed_command(app);
-  mvam::cli::add_export_command(app);
-  mvam::cli::add_serve_command(app);
   mvam::cli::add_eval_served_command(app);
-  mvam::cli::add_bench_policy_command(app);
   mvam::cli::add_collect_command(app);
   mvam::cli::add_render_command(app);
   mvam::cli::add_tasks_command(app);
+#endif
   mvam::cli::add_bench_memory_command(app);
   mvam::cli::add_bench_encoder_command(app);
   mvam::cli::add_bench_train_command(app);
