@@ -88,8 +88,20 @@ CheckpointInfo load_checkpoint(const std::string& path, torch::nn::Module& model
     std::istringstream is(tensor_to_bytes(it->second));
     torch::serialize::InputArchive archive;
     try {
-      archive.load_from(is);
+      // The archive's tensors come back on the CPU; AdamW's moments go to the parameters' device (one device per
+      // run), so a checkpoint written on one device resumes on another.
+      archive.load_from(is, c10::Device(c10::kCPU));
       optimizer->load(archive);
+      c10::Device device(c10::kCPU);
+      for (const auto& group : optimizer->param_groups())
+        if (!group.params().empty()) device = group.params().front().device();
+      if (!device.is_cpu())
+        for (auto& entry : optimizer->state())
+          if (auto* s = dynamic_cast<torch::optim::AdamWParamState*>(entry.second.get())) {
+            s->exp_avg(s->exp_avg().to(device));
+            s->exp_avg_sq(s->exp_avg_sq().to(device));
+            if (s->max_exp_avg_sq().defined()) s->max_exp_avg_sq(s->max_exp_avg_sq().to(device));
+          }
     } catch (const c10::Error& e) {
       throw Error(path + ": optimizer state does not match this optimizer (" + std::string(e.what_without_backtrace()) + ")");
     }

@@ -8,6 +8,8 @@
 #include <torch/csrc/distributed/c10d/ProcessGroupNCCL.hpp>
 #endif
 
+#include <optional>
+
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
@@ -31,6 +33,8 @@ using Clock = std::chrono::steady_clock;
 
 struct ProcessGroup::Impl {
   c10::intrusive_ptr<c10d::Store> store;
+  /// The GPU of an NCCL group (cuda:LOCAL_RANK).
+  std::optional<c10::Device> gpu;
 #ifdef MVAM_HAVE_GLOO
   c10::intrusive_ptr<c10d::ProcessGroupGloo> gloo;
 #endif
@@ -97,6 +101,7 @@ std::shared_ptr<ProcessGroup> ProcessGroup::connect(const World& world, const Gr
 #ifdef USE_C10D_NCCL
     auto no = c10d::ProcessGroupNCCL::Options::create();
     no->timeout = options.timeout;
+    impl->gpu = c10::Device(c10::kCUDA, static_cast<c10::DeviceIndex>(world.local_rank));
     impl->nccl = c10::make_intrusive<c10d::ProcessGroupNCCL>(impl->store, world.rank, world.size, no);
 #else
     throw Error("this build has no NCCL process group; build against a CUDA libtorch with -DMVAM_WITH_NCCL=ON to "
@@ -114,12 +119,15 @@ void ProcessGroup::all_reduce_sum(std::vector<at::Tensor>& tensors) {
   const auto t0 = Clock::now();
   // One collective per tensor: a c10d allreduce over a list means one tensor per local device, not a batch.
   for (auto& t : tensors) {
-    std::vector<at::Tensor> one{t};
+    // NCCL reduces GPU tensors only: small CPU values (losses, flags) make a round trip through this rank's GPU.
+    const bool via_gpu = impl_->gpu.has_value() && !t.is_cuda();
+    std::vector<at::Tensor> one{via_gpu ? t.to(*impl_->gpu) : t};
     try {
       impl_->run([&](auto& pg) { return pg.allreduce(one); });
     } catch (const std::exception& e) {
       rethrow(world_, "an all-reduce", e);
     }
+    if (via_gpu) t.copy_(one[0]);
   }
   comm_seconds_ += std::chrono::duration<double>(Clock::now() - t0).count();
 }

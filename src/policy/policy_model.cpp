@@ -143,7 +143,7 @@ ActionLoss PolicyModelImpl::action_loss(const backbone::BackboneFeatures& featur
 
 at::Tensor PolicyModelImpl::sample_actions(const backbone::BackboneFeatures& features, const PolicyBatch& batch,
                                            uint64_t seed) {
-  return sample_actions(features, batch, action_noise(batch.text.pooled.size(0), seed));
+  return sample_actions(features, batch, action_noise(batch.text.pooled.size(0), seed).to(batch.text.pooled.device()));
 }
 
 at::Tensor PolicyModelImpl::sample_actions(const backbone::BackboneFeatures& features, const PolicyBatch& batch,

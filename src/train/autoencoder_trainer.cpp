@@ -6,6 +6,7 @@
 #include <torch/torch.h>
 
 #include "memoryvam/core/batch_shard.h"
+#include "memoryvam/core/device.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/module_io.h"
 #include "memoryvam/core/seed.h"
@@ -40,7 +41,8 @@ StepOutput AutoencoderTask::compute_loss(int64_t step) {
   const core::BatchShard& shard = core::current_batch_shard();
   at::Tensor idx = at::randint(frames_.size(0), {batch_size_ * shard.count}, gen, at::TensorOptions().dtype(at::kLong))
                        .narrow(0, shard.index * batch_size_, batch_size_);
-  at::Tensor x = frames_for_autoencoder(frames_.index_select(0, idx), model_->options.image_size());
+  at::Tensor x = frames_for_autoencoder(frames_.index_select(0, idx), model_->options.image_size())
+                     .to(model_->parameters().front().device());
   backbone::AutoencoderLoss l = model_->loss(x, /*sample_posterior=*/true);
   StepOutput out;
   out.loss = l.loss;
@@ -55,8 +57,11 @@ AutoencoderResult run_autoencoder_training(const core::Config& cfg, const std::v
   AutoencoderTrainOptions o = AutoencoderTrainOptions::from(cfg);
   if (budget.max_steps > 0) o.max_steps = budget.max_steps;
   const uint64_t seed = core::derive_seed(static_cast<uint64_t>(cfg.get_or<int64_t>("run.seed", 0)), "autoencoder");
+  const c10::Device device = core::device_from_config(cfg);  // a GPU that is not there fails here, by name
+  core::precision_from_config(cfg);
   core::seed_everything(seed);
   backbone::ImageAutoencoder ae(backbone::ImageAutoencoderOptions::from(cfg));
+  ae->to(device);
   at::Tensor frames = TrainingData::load_frames(files, ae->options.image_size(), o.frame_every, o.max_demos_per_file);
   spdlog::info("autoencoder: {} training frames at {}x{}", frames.size(0), frames.size(1), frames.size(2));
 
@@ -69,7 +74,7 @@ AutoencoderResult run_autoencoder_training(const core::Config& cfg, const std::v
   torch::NoGradGuard no_grad;
   const int64_t n = std::min<int64_t>(o.calibration_frames, frames.size(0));
   at::Tensor idx = at::linspace(0, static_cast<double>(frames.size(0) - 1), n).round().to(at::kLong);
-  at::Tensor x = frames_for_autoencoder(frames.index_select(0, idx), ae->options.image_size());
+  at::Tensor x = frames_for_autoencoder(frames.index_select(0, idx), ae->options.image_size()).to(device);
   r.latent_scale = ae->calibrate_latent_scale(x);
   r.eval_recon_mse = (ae->from_latents(ae->to_latents(x)) - x).pow(2).mean().item<double>();
   r.weights_path = (std::filesystem::path(out_dir) / "autoencoder.safetensors").string();

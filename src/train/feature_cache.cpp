@@ -32,11 +32,12 @@ backbone::BackboneFeatures window_features(policy::PolicyModelImpl& model, const
     ctx.push_back(e.latents.index_select(0, at::tensor(w.context, at::kLong)));
     ids.push_back(e.instruction_id);
   }
-  const backbone::TextEncoding t = text.index_select(at::tensor(ids, at::kLong));
+  const c10::Device device = text.tokens.device();  // the model's (the task moved the encodings there)
+  const backbone::TextEncoding t = text.index_select(at::tensor(ids, at::kLong).to(device));
   torch::NoGradGuard no_grad;
   model.backbone->module()->eval();
-  return model.backbone->features_from_noise(torch::stack(ctx), {t.tokens, t.mask, {}, {}},
-                                             window_feature_noise(*model.backbone, windows, seed));
+  return model.backbone->features_from_noise(torch::stack(ctx).to(device), {t.tokens, t.mask, {}, {}},
+                                             window_feature_noise(*model.backbone, windows, seed).to(device));
 }
 
 std::optional<FeatureCache> FeatureCache::build(policy::PolicyModelImpl& model, const TrainingData& data,
@@ -112,7 +113,12 @@ backbone::BackboneFeatures FeatureCache::gather(const std::vector<data::Window>&
       throw Error(fmt::format("FeatureCache: window (episode {}, t {}) is not in the cache", w.episode, w.t));
     rows.push_back(offsets_[w.episode] + w.t);
   }
-  const at::Tensor idx = at::tensor(rows, at::kLong);
+  c10::Device device(c10::kCPU);  // where the cached features live (the model's device when they were computed)
+  for (const auto& t : layer_tokens_)
+    if (t.defined()) device = t.device();
+  if (pooled_.defined()) device = pooled_.device();
+  if (frame_tokens_.defined()) device = frame_tokens_.device();
+  const at::Tensor idx = at::tensor(rows, at::kLong).to(device);
   backbone::BackboneFeatures f;
   if (frame_tokens_.defined()) f.frame_tokens = frame_tokens_.index_select(0, idx);
   if (pooled_.defined()) f.pooled = pooled_.index_select(0, idx);

@@ -12,6 +12,7 @@
 
 #include "memoryvam/backbone/decoupled_cross_attention.h"
 #include "memoryvam/core/checkpoint.h"
+#include "memoryvam/core/device.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/module_io.h"
 #include "memoryvam/core/seed.h"
@@ -174,7 +175,9 @@ Stage1Task::Stage1Task(Stage1Model model, const TrainingData& data, Stage1Option
       options_(std::move(options)),
       sampler_(data.lengths(), window_options(*model_, options_.frame_stride, seed)),
       seed_(seed) {
-  text_ = model_->text_encoder->encode(data.instructions());
+  // The run's device is the model's: the instructions' encodings go there once, each batch every step.
+  device_ = model_->parameters().front().device();
+  text_ = model_->text_encoder->encode(data.instructions()).to(device_);
   model_->autoencoder->eval();
 }
 
@@ -187,7 +190,8 @@ StepOutput Stage1Task::compute_loss(int64_t step) {
   {
     RECORD_USER_SCOPE(kScopeData);
     auto windows = shard_windows(sampler_, step, options_.batch_size);
-    b = data_.batch(windows, model_->memory_config.history, /*action_horizon=*/0, model_->memory_config.gate.w_eos());
+    b = data_.batch(windows, model_->memory_config.history, /*action_horizon=*/0, model_->memory_config.gate.w_eos())
+            .to(device_);
   }
   model_->autoencoder->eval();
   Stage1Loss l = stage1_loss(*model_, b, text_.index_select(b.instruction_ids), options_,
@@ -204,7 +208,7 @@ StepOutput Stage1Task::compute_loss(int64_t step) {
 
 StepFlops Stage1Task::count_step_flops(int64_t step) {
   auto windows = sampler_.sample(step, options_.batch_size);
-  WindowBatch b = data_.batch(windows, model_->memory_config.history, 0, model_->memory_config.gate.w_eos());
+  WindowBatch b = data_.batch(windows, model_->memory_config.history, 0, model_->memory_config.gate.w_eos()).to(device_);
   auto text = text_.index_select(b.instruction_ids);
   StepFlops f;
   f.forward = count_flops([&] { stage1_loss(*model_, b, text, options_, 0); });
@@ -241,6 +245,8 @@ Stage1Result run_stage1(const core::Config& cfg_in, const TrainingData& data, co
   core::Config cfg = cfg_in;
   Stage1Options opts = Stage1Options::from(cfg);
   if (budget.max_steps > 0) opts.max_steps = budget.max_steps;
+  const c10::Device device = core::device_from_config(cfg);  // a GPU that is not there fails here, by name
+  core::precision_from_config(cfg);
   const uint64_t seed = static_cast<uint64_t>(cfg.get_or<int64_t>("run.seed", 0));
   const auto t0 = std::chrono::steady_clock::now();
   auto minutes_left = [&] {
@@ -265,6 +271,7 @@ Stage1Result run_stage1(const core::Config& cfg_in, const TrainingData& data, co
       core::seed_everything(seed);
       Stage1Model m1(none_cfg);
       core::load_module(*m1->autoencoder, autoencoder_path);
+      m1->to(device);
       Stage1Task task(m1, data, opts, seed);
       result.memoryless = run_training(task, trainer_options(opts, dir1, steps1, minutes_left(), "stage1 memoryless", budget.group), none_cfg);
       if (budget.count_flops) result.memoryless_flops = task.count_step_flops(0);
@@ -292,6 +299,7 @@ Stage1Result run_stage1(const core::Config& cfg_in, const TrainingData& data, co
   }
   // The recap's input statistics come from this data (a resumed run reloads the same ones from its checkpoint).
   set_recap_input_stats(*m2->recap, data);
+  m2->to(device);
   Stage1Task task(m2, data, opts, core::derive_seed(seed, "stage1/memory"));
   result.memory = run_training(task, trainer_options(opts, dir2, opts.max_steps, minutes_left(), "stage1 memory", budget.group), cfg);
   if (budget.count_flops) result.memory_flops = task.count_step_flops(0);

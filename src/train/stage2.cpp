@@ -11,6 +11,7 @@
 #include <torch/torch.h>
 
 #include "memoryvam/core/checkpoint.h"
+#include "memoryvam/core/device.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/seed.h"
 #include "memoryvam/memory/cue_gate.h"
@@ -101,7 +102,9 @@ Stage2Task::Stage2Task(policy::PolicyModel model, const TrainingData& data, Stag
                                    .seed(seed)
                                    .history_stretch_max(model_->memory_config.history.time_stretch_max())),
       seed_(seed) {
-  text_ = model_->text_encoder->encode(data.instructions());
+  // The run's device is the model's: the instructions' encodings go there once, each batch every step.
+  device_ = model_->parameters().front().device();
+  text_ = model_->text_encoder->encode(data.instructions()).to(device_);
   // The probe's windows: fixed for the whole run (and across resumes).
   if (options_.probe_every > 0) {
     // The probe reads histories as recorded.
@@ -119,14 +122,15 @@ Stage2Task::Stage2Task(policy::PolicyModel model, const TrainingData& data, Stag
 backbone::BackboneFeatures Stage2Task::features(const std::vector<data::Window>& windows,
                                                 const policy::PolicyBatch& pb) {
   if (cache_) return cache_->gather(windows);
-  return model_->features(pb, window_feature_noise(*model_->backbone, windows, seed_));
+  return model_->features(pb, window_feature_noise(*model_->backbone, windows, seed_).to(device_));
 }
 
 std::map<std::string, double> Stage2Task::probe() {
   policy::PolicyModelImpl& m = *model_;
   torch::NoGradGuard no_grad;
   m.eval();
-  WindowBatch b = data_.batch(probe_windows_, m.memory_config.history, m.horizon(), m.memory_config.gate.w_eos());
+  WindowBatch b =
+      data_.batch(probe_windows_, m.memory_config.history, m.horizon(), m.memory_config.gate.w_eos()).to(device_);
   policy::PolicyBatch pb;
   pb.context = b.context;
   pb.text = text_.index_select(b.instruction_ids);
@@ -153,7 +157,7 @@ StepOutput Stage2Task::compute_loss(int64_t step) {
   {
     RECORD_USER_SCOPE(kScopeData);
     windows = shard_windows(sampler_, step, options_.batch_size);
-    b = data_.batch(windows, m.memory_config.history, m.horizon(), m.memory_config.gate.w_eos());
+    b = data_.batch(windows, m.memory_config.history, m.horizon(), m.memory_config.gate.w_eos()).to(device_);
     pb.context = b.context;
     pb.text = text_.index_select(b.instruction_ids);
     // Normalised proprio and actions with the statistics stored in the model.
@@ -225,6 +229,8 @@ struct Stage2Start {
 };
 
 Stage2Start stage2_model(const core::Config& cfg, const std::string& stage1_checkpoint, uint64_t seed) {
+  core::device_from_config(cfg);  // a GPU that is not there fails here, by name, before any data is read
+  core::precision_from_config(cfg);
   core::seed_everything(seed);
   core::require_checkpoint_phase(stage1_checkpoint, core::read_checkpoint_info(stage1_checkpoint), "stage1",
                                  "train stage2 --stage1");
@@ -261,6 +267,7 @@ TrainSummary train_stage2(core::Config cfg, const Stage2Start& start, const Trai
   set_normalizer(*model, data);
   if (start.fresh_input_stats) set_recap_input_stats(*model->recap, data);
   policy::set_instructions(cfg, data.instructions());
+  model->to(core::device_from_config(cfg));
 
   Stage2Task task(model, data, opts, seed);
   return run_training(task,

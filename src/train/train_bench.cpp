@@ -7,6 +7,7 @@
 #include <spdlog/spdlog.h>
 
 #include "memoryvam/backbone/image_autoencoder.h"
+#include "memoryvam/core/device.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/seed.h"
 #include "memoryvam/policy/policy_model.h"
@@ -36,12 +37,14 @@ StepProfile profile_stage(const std::string& stage, const core::Config& cfg, con
   core::seed_everything(0);
   if (stage == "stage1") {
     Stage1Model model(cfg);
+    model->to(core::device_from_config(cfg));
     const Stage1Options so = Stage1Options::from(cfg);
     Stage1Task task(model, data, so, 0);
     GroupedOptimizer opt(task.param_groups(), so.optimizer);
     return profile_steps(task, opt, o.steps, o.warmup);
   }
   policy::PolicyModel model(cfg);
+  model->to(core::device_from_config(cfg));
   const Stage2Options so = Stage2Options::from(cfg);
   Stage2Task task(model, data, so, 0);
   GroupedOptimizer opt(task.param_groups(), so.optimizer);

@@ -15,6 +15,7 @@
 
 #include "memoryvam/core/atomic_file.h"
 #include "memoryvam/core/checkpoint.h"
+#include "memoryvam/core/device.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/interrupt.h"
 #include "memoryvam/core/metrics.h"
@@ -140,6 +141,8 @@ TrainSummary run_training(TrainTask& task, const TrainerOptions& o, const core::
   if (o.run_dir.empty()) throw Error("run_training: run_dir is empty; pass --out DIR");
   if (o.max_steps < 0) throw Error("run_training: max_steps must be >= 0");
   const int64_t world = o.group ? o.group->size() : 1;
+  const c10::Device device = core::device_from_config(cfg);
+  const core::Precision precision = core::precision_from_config(cfg);
   const bool writer = !o.group || o.group->rank() == 0;
   const std::string metrics_path = (fs::path(o.run_dir) / "metrics.jsonl").string();
   // The folder's housekeeping is rank 0's; the others look at it once it is done.
@@ -223,6 +226,7 @@ TrainSummary run_training(TrainTask& task, const TrainerOptions& o, const core::
     {
       std::optional<core::BatchShardGuard> shard;
       if (dp) shard.emplace(dp->shard());
+      core::AutocastGuard autocast(precision, device);  // bf16 forward on CUDA (train.precision); else nothing
       out = task.compute_loss(step);
     }
     if (!out.loss.defined() || out.loss.numel() != 1)

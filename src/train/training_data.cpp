@@ -230,6 +230,22 @@ void set_recap_input_stats(memory::RecapCompressorImpl& recap, const TrainingDat
   recap.set_input_stats(x.mean(0), x.std(0, /*unbiased=*/false).clamp_min(1e-6));
 }
 
+WindowBatch WindowBatch::to(const c10::Device& device) const {
+  if (context.defined() && context.device() == device) return *this;
+  auto on = [&](const at::Tensor& t) { return t.defined() ? t.to(device) : t; };
+  WindowBatch b;
+  b.context = on(context);
+  b.future = on(future);
+  b.future_valid = on(future_valid);
+  b.instruction_ids = on(instruction_ids);
+  b.history = {on(history.embeddings), on(history.mask), on(history.frame_index)};
+  b.complete = on(complete);
+  b.step = on(step);
+  b.actions = on(actions);
+  b.proprio = on(proprio);
+  return b;
+}
+
 WindowBatch TrainingData::batch(const std::vector<data::Window>& windows, const memory::HistoryOptions& history,
                                 int64_t action_horizon, int64_t w_eos) const {
   const int64_t B = static_cast<int64_t>(windows.size());

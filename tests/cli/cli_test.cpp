@@ -166,7 +166,7 @@ TEST(Cli, SigintStopsCollectCleanlyWithExitCode130) {
 
 // `train ... --nproc 2`: the command runs itself as two Gloo ranks; rank 0 alone writes the run folder and prints, the
 // checkpoint remembers the world size, and resuming it alone is refused with the way to resume it.
-TEST(Cli, TrainWithNprocRunsTwoRanksAndRefusesAResumeOfAnotherSize) {
+TEST(Cli, TrainWithNprocRunsTwoRanksAndRefusesAResumeOfAnotherSizeOrAMissingGpu) {
   const std::string dir = scratch("nproc");
   fs::create_directories(dir);
   const std::string data = dir + "/bowl.hdf5", out = dir + "/ae";
@@ -184,6 +184,12 @@ TEST(Cli, TrainWithNprocRunsTwoRanksAndRefusesAResumeOfAnotherSize) {
   const CliRun alone = run("train autoencoder --preset tiny --data " + data + " --max-steps 5 --out " + out, 300);
   EXPECT_EQ(alone.exit_code, 1) << alone.out;
   EXPECT_NE(alone.out.find("resume with --nproc 2"), std::string::npos) << alone.out;
+  // Asking for a GPU this machine does not have is one line naming the key, before anything is written.
+  const CliRun gpu = run("train autoencoder --preset tiny --data " + data + " --set 'run.device=\"cuda\"' --out " + dir +
+                         "/gpu", 300);
+  EXPECT_EQ(gpu.exit_code, 1) << gpu.out;
+  EXPECT_NE(gpu.out.find("run.device = \"cuda\""), std::string::npos) << gpu.out;
+  EXPECT_FALSE(fs::exists(dir + "/gpu"));
   // A rank that fails on its input fails the launch with its exit code and its message.
   const CliRun bad = run("train autoencoder --preset tiny --data " + dir + "/missing.hdf5 --nproc 2 --out " + dir + "/bad", 300);
   EXPECT_EQ(bad.exit_code, 1) << bad.out;

@@ -9,6 +9,7 @@
 #include "commands.h"
 #include "memoryvam/core/matmul_peak.h"
 #include "memoryvam/core/atomic_file.h"
+#include "memoryvam/core/device.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/log.h"
 #include "memoryvam/dist/launcher.h"
@@ -31,8 +32,9 @@ struct TrainArgs {
   double minutes = 0.0;
   int nproc = 1;
   double dist_timeout_s = 300.0;
-  /// This process's ranks (null alone); set by start().
+  /// This process's ranks (null alone) and, on GPUs, its device; set by start().
   std::shared_ptr<dist::ProcessGroup> group;
+  std::string device_override;
   void add_to(CLI::App* cmd, const std::string& default_out) {
     preset.add_to(cmd);
     out = default_out;
@@ -52,7 +54,9 @@ struct TrainArgs {
   /// returns false (the ranks did the work); under torchrun's or the launcher's environment it joins the world.
   /// Rank 0 alone logs to the run folder and prints results.
   bool start() {
-    (void)config();  // a bad preset or --set fails here, once, before any rank starts
+    const core::Config cfg = config();  // a bad preset or --set fails here, once, before any rank starts
+    core::device_from_config(cfg);      // so does a GPU that is not there, before anything is written
+    core::precision_from_config(cfg);
     const dist::World w = dist::World::from_env();
     if (nproc > 1 && !w.distributed()) {
       const int code = dist::launch_local(dist::this_process_arguments(), nproc);
@@ -65,6 +69,10 @@ struct TrainArgs {
                     "; give one or the other");
       dist::GroupOptions go;
       go.timeout = std::chrono::milliseconds(static_cast<int64_t>(dist_timeout_s * 1000));
+      // On GPUs each rank takes the one its LOCAL_RANK names, and the gradients go through NCCL.
+      const std::string device = cfg.get_or<std::string>("run.device", "cpu");
+      if (device == "cuda") device_override = "cuda:" + std::to_string(w.local_rank);
+      go.device = device.rfind("cuda", 0) == 0 ? "cuda" : "cpu";
       group = dist::ProcessGroup::connect(w, go);
     }
     if (w.is_writer()) {
@@ -81,6 +89,7 @@ struct TrainArgs {
   core::Config config() const {
     core::Config cfg = preset.resolve();
     if (!variant.empty()) cfg.set("run.variant=\"" + variant + "\"");
+    if (!device_override.empty()) cfg.set("run.device=\"" + device_override + "\"");
     return cfg;
   }
   train::RunBudget budget() const {

@@ -135,6 +135,8 @@ class Stage1Task : public TrainTask {
   Stage1Options options_;
   data::WindowSampler sampler_;
   backbone::TextEncoding text_;
+  /// The model's device (run.device): batches move there each step.
+  c10::Device device_{c10::kCPU};
   uint64_t seed_;
 };
 

@@ -79,6 +79,8 @@ class Stage2Task : public TrainTask {
   Stage2Options options_;
   data::WindowSampler sampler_;
   backbone::TextEncoding text_;
+  /// The model's device (run.device): batches move there each step.
+  c10::Device device_{c10::kCPU};
   uint64_t seed_;
   std::vector<data::Window> probe_windows_;
   std::optional<FeatureCache> cache_;

@@ -66,6 +66,9 @@ struct WindowBatch {
   at::Tensor step;             ///< [B] int64 t
   at::Tensor actions;          ///< [B, H_a, 7] raw actions a_t..a_{t+H_a-1} (past the end: the last action)
   at::Tensor proprio;          ///< [B, 8] raw proprio at t
+
+  /// Every field on `device` (the batch is built on the CPU; a run on another device moves it once per step).
+  WindowBatch to(const c10::Device& device) const;
 };
 
 class TrainingData {
