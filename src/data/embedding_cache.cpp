@@ -10,7 +10,7 @@
 namespace mvam::data {
 
 namespace {
-constexpr const char* kFormat = "memoryvam-embeddings-v1";
+constexpr const char* kEmbeddingFormat = "memoryvam-embeddings-v1";
 }
 
 int64_t EmbeddingCache::dim() const { return demos.empty() ? 0 : demos.begin()->second.size(-1); }
@@ -30,7 +30,7 @@ void write_embedding_cache(const std::string& path, const EmbeddingCache& cache,
     dim = t.size(1);
     f.tensors[name] = t.to(at::kFloat).contiguous();
   }
-  f.metadata = {{"format", kFormat},
+  f.metadata = {{"format", kEmbeddingFormat},
                 {"encoder", cache.encoder},
                 {"dim", std::to_string(std::max<int64_t>(dim, 0))},
                 {"num_demos", std::to_string(cache.demos.size())},
@@ -43,8 +43,8 @@ EmbeddingCache read_embedding_cache(const std::string& path, const std::string& 
     throw Error(path + ": no embedding cache; run `memoryvam embed --data <dataset>.hdf5` first");
   core::TensorFile f = core::read_safetensors(path);
   auto fmt = f.metadata.find("format");
-  if (fmt == f.metadata.end() || fmt->second != kFormat)
-    throw Error(path + ": not a memoryvam embedding cache (format is not " + std::string(kFormat) + ")");
+  if (fmt == f.metadata.end() || fmt->second != kEmbeddingFormat)
+    throw Error(path + ": not a memoryvam embedding cache (format is not " + std::string(kEmbeddingFormat) + ")");
   EmbeddingCache cache;
   cache.encoder = f.metadata.count("encoder") ? f.metadata.at("encoder") : "";
   if (!expected_encoder.empty() && cache.encoder != expected_encoder)

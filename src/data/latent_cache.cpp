@@ -11,7 +11,7 @@
 namespace mvam::data {
 
 namespace {
-constexpr const char* kFormat = "memoryvam-latents-v1";
+constexpr const char* kLatentFormat = "memoryvam-latents-v1";
 }
 
 std::string latent_cache_path(const std::string& dataset_path) {
@@ -37,7 +37,7 @@ void write_latent_cache(const std::string& path, const LatentCache& cache) {
     if (t.dim() != 4) throw Error("latent cache: demo '" + name + "' latents must be [T, C, h, w]");
     f.tensors[name] = t.to(at::kFloat).contiguous();
   }
-  f.metadata = {{"format", kFormat}, {"autoencoder", cache.autoencoder}, {"dataset", cache.dataset}};
+  f.metadata = {{"format", kLatentFormat}, {"autoencoder", cache.autoencoder}, {"dataset", cache.dataset}};
   core::write_safetensors(path, f);
 }
 
@@ -45,8 +45,8 @@ std::optional<LatentCache> read_latent_cache(const std::string& path) {
   if (!std::filesystem::exists(path)) return std::nullopt;
   core::TensorFile f = core::read_safetensors(path);
   auto fmt = f.metadata.find("format");
-  if (fmt == f.metadata.end() || fmt->second != kFormat)
-    throw Error(path + ": not a memoryvam latent cache (format is not " + std::string(kFormat) +
+  if (fmt == f.metadata.end() || fmt->second != kLatentFormat)
+    throw Error(path + ": not a memoryvam latent cache (format is not " + std::string(kLatentFormat) +
                 "); move it away, it is rebuilt on the next training run");
   LatentCache c;
   c.autoencoder = f.metadata.count("autoencoder") ? f.metadata.at("autoencoder") : "";

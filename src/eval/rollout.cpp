@@ -32,12 +32,6 @@ policy::PolicyObservation to_policy_observation(const sim::Observation& obs) {
 
 namespace {
 
-metrics::EndReason env_end_reason(const std::string& reason) {
-  if (reason == "overshoot") return metrics::EndReason::kOvershoot;
-  if (reason == "t_max") return metrics::EndReason::kTMax;
-  return metrics::EndReason::kEnvDone;
-}
-
 // One batch of lockstep episodes: seeds [first, first + n).
 void run_batch(policy::Policy& policy, const std::string& task, const RolloutOptions& o, int64_t first, int64_t n,
                std::vector<metrics::EpisodeResult>& out, std::vector<at::Tensor>* frames, train::GateRollouts* gate,
@@ -115,7 +109,7 @@ void run_batch(policy::Policy& policy, const std::string& task, const RolloutOpt
       if (videos[b]) videos[b]->add_frame(s.obs.agentview_rgb.data());
       if (frames) kept[b].push_back(to_policy_observation(s.obs).agentview_rgb);
       if (s.done) {
-        r.end_reason = env_end_reason(s.end_reason);
+        r.end_reason = metrics::env_end_reason(s.end_reason);
         finished[b] = true;
       } else if (step.reason[b] == policy::StopReason::kMaxSteps) {
         r.end_reason = metrics::EndReason::kTMax;

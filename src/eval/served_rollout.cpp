@@ -16,12 +16,6 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
-metrics::EndReason env_end_reason(const std::string& reason) {
-  if (reason == "overshoot") return metrics::EndReason::kOvershoot;
-  if (reason == "t_max") return metrics::EndReason::kTMax;
-  return metrics::EndReason::kEnvDone;
-}
-
 // The robot's side of one step: what the server's observation map carries.
 serve::wire::ObservationMessage frame_of(const sim::Observation& obs, const std::string& instruction) {
   serve::wire::ObservationMessage m;
@@ -87,7 +81,7 @@ metrics::EpisodeResult run_episode(serve::PolicyClient& client, sim::Env& env, u
     r.success = s.success;
     if (r.completion_step < 0 && s.subgoals_done == s.subgoals_total) r.completion_step = env.t();
     if (s.done) {
-      r.end_reason = env_end_reason(s.end_reason);
+      r.end_reason = metrics::env_end_reason(s.end_reason);
       break;
     }
     if (t + 1 >= horizon) {

@@ -4,6 +4,12 @@
 
 namespace mvam::metrics {
 
+EndReason env_end_reason(const std::string& env_reason) {
+  if (env_reason == "overshoot") return EndReason::kOvershoot;
+  if (env_reason == "t_max") return EndReason::kTMax;
+  return EndReason::kEnvDone;
+}
+
 std::string to_string(EndReason reason) {
   switch (reason) {
     case EndReason::kGate: return "gate";

@@ -1,4 +1,5 @@
 #include "memoryvam/metrics/completion_timing.h"
+#include "memoryvam/metrics/episode_result.h"
 
 #include <cmath>
 
@@ -7,6 +8,13 @@
 
 namespace mvam::metrics {
 namespace {
+
+TEST(EndReasons, TheEnvironmentsReasonMapsToTheRecordedOne) {
+  EXPECT_EQ(env_end_reason("overshoot"), EndReason::kOvershoot);
+  EXPECT_EQ(env_end_reason("t_max"), EndReason::kTMax);
+  EXPECT_EQ(env_end_reason("object fell"), EndReason::kEnvDone);
+  EXPECT_EQ(to_string(env_end_reason("t_max")), "t_max");
+}
 
 TEST(CompletionTiming, GateFiringExactlyAtCompletionHasZeroError) {
   const std::vector<double> q{0.0, 0.1, 0.2, 0.95, 0.99};

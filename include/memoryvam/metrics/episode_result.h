@@ -29,6 +29,9 @@ enum class EndReason {
 
 /// "gate", "t_max", "overshoot", "env_done".
 std::string to_string(EndReason reason);
+/// The reason of an episode the environment ended, from the env's end_reason: "overshoot" and "t_max" are theirs,
+/// anything else is kEnvDone.
+EndReason env_end_reason(const std::string& env_reason);
 /// Inverse of to_string; throws mvam::Error naming the bad value and the accepted ones.
 EndReason parse_end_reason(const std::string& name);
 /// All reasons in their canonical (table column) order.
