@@ -18,7 +18,7 @@ FLAGS=(-std=c++17 -O1 -g -fsanitize=fuzzer,address,undefined -fno-sanitize-recov
        -DSPDLOG_FMT_EXTERNAL -DSPDLOG_SHARED_LIB -DFMT_SHARED -DMVAM_SOURCE_DIR="\"$PWD\""
        -Iinclude -isystem /usr/include/torch/csrc/api/include -isystem /usr/include/hdf5/serial)
 LIBS=(-ltorch -ltorch_cpu -lc10 -ltomlplusplus -lspdlog -lfmt -L/usr/lib/x86_64-linux-gnu/hdf5/serial -lhdf5)
-CORE=(src/core/atomic_file.cpp src/core/regular_file.cpp src/core/temp_path.cpp src/core/shape.cpp)
+CORE=(src/core/atomic_file.cpp src/core/regular_file.cpp src/core/temp_path.cpp src/core/shape.cpp src/core/child_deadline.cpp)
 declare -A SOURCES=(
   [safetensors]="src/core/safetensors.cpp"
   [config]="src/core/config.cpp"
