@@ -559,18 +559,31 @@ TEST_F(TrainStages, DataParallelRanksEndWhereOneProcessWithTheirJointBatchEnds) 
   five.max_steps = 5;
   const std::string s1_one = dir_->file("dp_s1_one"), s1_two = dir_->file("dp_s1_two");
   const std::string s2_one = dir_->file("dp_s2_one"), s2_two = dir_->file("dp_s2_two");
+  // Stage 2 of the none variant as well: its frozen features come from the feature cache each rank builds.
+  auto none = [&](int64_t b) {
+    core::Config c = with_batch(b);
+    c.set("run.variant=\"none\"");
+    return c;
+  };
+  const std::string s2n_one = dir_->file("dp_s2n_one"), s2n_two = dir_->file("dp_s2n_two");
   run_stage1(with_batch(4), files_, ae_, s1_one, five);
   const std::string stage1 = resolve_stage1_checkpoint(s1_one, cfg());
+  const std::string stage1_none = resolve_stage1_checkpoint(s1_one, none(4));
   run_stage2(with_batch(4), files_, stage1, s2_one, five);
+  run_stage2(none(4), files_, stage1_none, s2n_one, five);
 
   const auto codes = mvam::test::run_ranks(2, [&](int, const dist::World& w) {
     RunBudget b = five;
     b.group = dist::ProcessGroup::connect(w);
     run_stage1(with_batch(2), files_, ae_, s1_two, b);
     run_stage2(with_batch(2), files_, stage1, s2_two, b);  // from the one-process Stage 1, like the reference
+    run_stage2(none(2), files_, stage1_none, s2n_two, b);
     return 0;
   });
   ASSERT_EQ(codes, (std::vector<int>{0, 0}));
+  const double dn = max_weight_diff(*latest_checkpoint(s2n_one), *latest_checkpoint(s2n_two));
+  std::printf("stage2 none (cached features): max weight difference %.3g\n", dn);
+  EXPECT_LE(dn, 1e-5);
   for (const char* phase : {"memoryless", "memory"}) {
     const std::string one = *latest_checkpoint(s1_one + "/" + phase), two = *latest_checkpoint(s1_two + "/" + phase);
     EXPECT_EQ(core::read_checkpoint_info(one).step, core::read_checkpoint_info(two).step) << phase;
