@@ -38,7 +38,6 @@ class ProcessGroup {
 
   int rank() const { return world_.rank; }
   int size() const { return world_.size; }
-  const World& world() const { return world_; }
 
   /// Sums each tensor over the ranks, in place (one collective per contiguous tensor).
   void all_reduce_sum(std::vector<at::Tensor>& tensors);
