@@ -8,6 +8,7 @@
 #include <torch/csrc/distributed/c10d/ProcessGroupNCCL.hpp>
 #endif
 
+#include <csignal>
 #include <optional>
 
 #include <fmt/format.h>
@@ -63,6 +64,9 @@ ProcessGroup::~ProcessGroup() = default;
 
 std::shared_ptr<ProcessGroup> ProcessGroup::connect(const World& world, const GroupOptions& options) {
   world.validate();
+  // A peer that died leaves its sockets closed; writing to one must fail the collective with an error (EPIPE), not
+  // kill this rank with SIGPIPE before it can say which rank is gone (seen: exit 141 in the dead-rank test).
+  std::signal(SIGPIPE, SIG_IGN);
   auto impl = std::make_unique<Impl>();
   // Rendezvous: rank 0 serves the store and waits for the others to connect.
   try {
