@@ -36,15 +36,25 @@ nn::KeyValue PerceiverBlockImpl::media_kv(const at::Tensor& media) {
   return attn->project_kv(norm_media(media));
 }
 
+LatentProjection PerceiverBlockImpl::project_latents(const at::Tensor& latents) {
+  check_shape(latents, {-1, -1, options.dim()}, "recap latents");
+  const at::Tensor ln = norm_latents(latents);
+  return {attn->split_heads(attn->to_q(ln)), attn->project_kv(ln)};  // [B, H, K, dh] each
+}
+
 at::Tensor PerceiverBlockImpl::forward(const at::Tensor& latents, const nn::KeyValue& media,
                                        const at::Tensor& media_mask) {
+  return forward(latents, project_latents(latents), media, media_mask);
+}
+
+at::Tensor PerceiverBlockImpl::forward(const at::Tensor& latents, const LatentProjection& own,
+                                       const nn::KeyValue& media, const at::Tensor& media_mask) {
   const int64_t B = latents.size(0), K = latents.size(1);
   check_shape(latents, {B, -1, options.dim()}, "recap latents");
+  check_shape(own.q, {B, options.num_heads(), K, options.head_dim()}, "recap latent queries");
   if (media_mask.defined()) check_shape(media_mask, {B, media.k.size(2)}, "recap media mask");
   // Keys/values: the normalised media tokens and the normalised latents themselves, attended jointly.
-  const at::Tensor ln = norm_latents(latents);
-  const at::Tensor q = attn->split_heads(attn->to_q(ln));                                   // [B, H, K, dh]
-  const at::Tensor o = nn::joint_attention(q, media, media_mask, attn->project_kv(ln));     // [B, H, K, dh]
+  const at::Tensor o = nn::joint_attention(own.q, media, media_mask, own.kv);  // [B, H, K, dh]
   // Residual attention (heads merged back to [B, K, H·dh]), then residual pre-norm FFN.
   at::Tensor x = latents + attn->to_out(o.transpose(1, 2).reshape({B, K, o.size(1) * o.size(3)}));
   return x + ff(x);
@@ -118,13 +128,20 @@ at::Tensor RecapCompressorImpl::embed_media(const at::Tensor& embeddings, const 
   return h.reshape({B, T * P, d});
 }
 
+LatentProjection RecapCompressorImpl::first_projection(int64_t batch) {
+  return layers->at<PerceiverBlockImpl>(0).project_latents(
+      latents.unsqueeze(0).expand({batch, options.num_queries(), options.dim()}));
+}
+
 at::Tensor RecapCompressorImpl::resample(const std::vector<nn::KeyValue>& media_kv, const at::Tensor& media_mask,
-                                         int64_t batch) {
+                                         int64_t batch, const LatentProjection* first) {
   if (static_cast<int64_t>(media_kv.size()) != options.num_layers())
     throw Error("recap: expected media keys/values for " + std::to_string(options.num_layers()) + " layers");
   at::Tensor x = latents.unsqueeze(0).expand({batch, options.num_queries(), options.dim()});
-  for (int64_t l = 0; l < options.num_layers(); ++l)
-    x = layers->at<PerceiverBlockImpl>(l).forward(x, media_kv[l], media_mask);
+  for (int64_t l = 0; l < options.num_layers(); ++l) {
+    auto& block = layers->at<PerceiverBlockImpl>(l);
+    x = l == 0 && first ? block.forward(x, *first, media_kv[l], media_mask) : block.forward(x, media_kv[l], media_mask);
+  }
   return norm(x);
 }
 
@@ -165,6 +182,7 @@ StreamingRecap::StreamingRecap(RecapCompressor recap, int64_t t_hist, OverflowPo
 
 void StreamingRecap::reset() {
   kv_.clear();
+  first_.reset();
   raw_ = at::Tensor();
   slot_frame_.clear();
   batch_ = tokens_ = filled_ = frames_seen_ = 0;
@@ -240,8 +258,10 @@ RecapOutput StreamingRecap::memory() {
   // Every held slot is valid, so no mask is needed: attend over the filled prefix of the buffers.
   std::vector<nn::KeyValue> views;
   for (const auto& kv : kv_) views.push_back({kv.k.narrow(2, 0, filled_ * tokens_), kv.v.narrow(2, 0, filled_ * tokens_)});
+  // The first block's projection of the learned queries is the same at every step of the episode.
+  if (!first_) first_ = recap_->first_projection(batch_);
   RecapOutput out;
-  out.tokens = recap_->resample(views, at::Tensor(), batch_);
+  out.tokens = recap_->resample(views, at::Tensor(), batch_, &*first_);
   out.mask = torch::ones({batch_, o.num_queries()}, out.tokens.options().dtype(torch::kBool));
   return out;
 }

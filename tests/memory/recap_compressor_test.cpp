@@ -229,6 +229,31 @@ TEST(StreamingRecap, EqualsBatchAtSeveralLengths) { check_streaming(1, 64, 40, {
 TEST(StreamingRecap, EqualsBatchWithSeveralTokensPerFrame) { check_streaming(3, 64, 12, {1, 5, 12}); }
 TEST(StreamingRecap, EqualsBatchPastTheCap) { check_streaming(1, 6, 20, {5, 6, 7, 11, 12, 20}); }
 
+// The streaming step projects the learned queries through the first block once per episode: the same numbers as
+// projecting them every step, and reset() picks up weights changed in between.
+TEST(StreamingRecap, TheFirstBlocksQueryProjectionIsComputedOncePerEpisodeAndExactly) {
+  torch::manual_seed(12);
+  RecapCompressor recap(small_recap());
+  recap->eval();
+  torch::NoGradGuard ng;
+  const at::Tensor media = torch::randn({2, 9, 32});
+  std::vector<nn::KeyValue> kv;
+  for (const auto& layer : *recap->layers) kv.push_back(layer->as<PerceiverBlockImpl>()->media_kv(media));
+  const LatentProjection first = recap->first_projection(2);
+  EXPECT_TRUE(torch::equal(recap->resample(kv, at::Tensor(), 2, &first), recap->resample(kv, at::Tensor(), 2)));
+
+  StreamingRecap stream(recap, 16);
+  const at::Tensor frames = torch::randn({5, 2, 16});
+  for (int64_t t = 0; t < 5; ++t) stream.append(frames[t]);
+  const at::Tensor before = stream.memory().tokens;
+  recap->latents.add_(torch::randn_like(recap->latents));  // new learned queries: a different first projection
+  stream.reset();
+  for (int64_t t = 0; t < 5; ++t) stream.append(frames[t]);
+  const at::Tensor after = stream.memory().tokens;
+  EXPECT_GT(max_diff(before, after), 1e-3);
+  EXPECT_LT(max_diff(after, recap(stream.history()).tokens), 1e-5);
+}
+
 TEST(StreamingRecap, ResetAndEmpty) {
   torch::manual_seed(6);
   RecapCompressor recap(small_recap());

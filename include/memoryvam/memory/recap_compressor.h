@@ -28,6 +28,7 @@
 // projected once per layer when the frame arrives and cached; each step then costs the new frame's projection
 // plus L cross-attentions of K queries over the cache.
 #include <cstdint>
+#include <optional>
 #include <vector>
 
 #include <torch/nn/cloneable.h>
@@ -55,6 +56,13 @@ struct RecapOutput {
   static RecapOutput none(int64_t batch, int64_t num_queries, int64_t dim, const at::TensorOptions& options = {});
 };
 
+/// What a block computes from its latents alone (norm_latents, then to_q and to_k / to_v): q [B, H, K, dh] and the
+/// latents' own keys/values [B, H, K, dh]. For the first block these depend on the learned queries only.
+struct LatentProjection {
+  at::Tensor q;
+  nn::KeyValue kv;
+};
+
 /// One Perceiver block of the resampler.
 class PerceiverBlockImpl : public torch::nn::Cloneable<PerceiverBlockImpl> {
  public:
@@ -63,8 +71,13 @@ class PerceiverBlockImpl : public torch::nn::Cloneable<PerceiverBlockImpl> {
 
   /// Keys/values of media tokens [B, N, d] → [B, H, N, dh] each (norm_media then to_k / to_v).
   nn::KeyValue media_kv(const at::Tensor& media);
+  /// latents [B, K, d] → their query and own keys/values.
+  LatentProjection project_latents(const at::Tensor& latents);
   /// latents [B, K, d]; media keys/values [B, H, N, dh]; media_mask [B, N] bool. Returns the updated latents.
   at::Tensor forward(const at::Tensor& latents, const nn::KeyValue& media, const at::Tensor& media_mask);
+  /// The same with project_latents(latents) given (computed once where the latents are fixed).
+  at::Tensor forward(const at::Tensor& latents, const LatentProjection& own, const nn::KeyValue& media,
+                     const at::Tensor& media_mask);
 
   RecapOptions options;
   torch::nn::LayerNorm norm_media{nullptr}, norm_latents{nullptr};
@@ -96,8 +109,12 @@ class RecapCompressorImpl : public torch::nn::Cloneable<RecapCompressorImpl> {
   /// Temporal encoding of frame indices [N] int64 → [N, d].
   at::Tensor temporal_encoding(const at::Tensor& frame_index);
   /// Runs the L blocks on precomputed per-layer media keys/values; media_mask [B, N] bool. Returns G [B, K, d]
-  /// (after the final LayerNorm).
-  at::Tensor resample(const std::vector<nn::KeyValue>& media_kv, const at::Tensor& media_mask, int64_t batch);
+  /// (after the final LayerNorm). `first`, when given, is first_projection(batch), which depends on the weights
+  /// only, so a caller that runs many steps with unchanged weights computes it once.
+  at::Tensor resample(const std::vector<nn::KeyValue>& media_kv, const at::Tensor& media_mask, int64_t batch,
+                      const LatentProjection* first = nullptr);
+  /// The first block's projection of the learned queries, for B rows.
+  LatentProjection first_projection(int64_t batch);
 
   RecapOptions options;
   torch::nn::Linear input_proj{nullptr};
@@ -137,6 +154,7 @@ class StreamingRecap {
   OverflowPolicy overflow_;
   int64_t batch_ = 0, tokens_ = 0, filled_ = 0, frames_seen_ = 0, next_slot_ = 1;
   std::vector<nn::KeyValue> kv_;  // per layer: [B, H, t_hist·P, dh]
+  std::optional<LatentProjection> first_;  // the first block's projection of the queries, once per episode
   at::Tensor raw_;                // [B, t_hist, P, D_clip]
   std::vector<int64_t> slot_frame_;  // frame index held by each slot
 };
