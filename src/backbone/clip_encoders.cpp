@@ -112,7 +112,8 @@ ClipFrameEncoder::ClipFrameEncoder(const ClipFrameEncoderOptions& options) : opt
 
 at::Tensor ClipFrameEncoder::encode(const at::Tensor& frames) const {
   torch::NoGradGuard no_grad;
-  at::Tensor e = model_.ptr()->forward(clip_preprocess(frames, model_->options.image_size()));
+  // The PIL-exact resize runs on the CPU; the tower on its own device.
+  at::Tensor e = model_.ptr()->forward(clip_preprocess(frames, model_->options.image_size()).to(device()));
   if (options_.normalize) e = e / e.norm(2, 1, /*keepdim=*/true).clamp_min(1e-12);
   return e;
 }

@@ -42,7 +42,7 @@ at::Tensor RandomConvFrameEncoder::encode(const at::Tensor& frames_in) const {
     x = frames_to_model(frames_in).to(torch::kFloat);  // uint8 [B, H, W, 3] or float [B, 3, H, W]
   }
   check_shape(x, {-1, 3, -1, -1}, "frame encoder frames");
-  x = x.to(torch::kCPU);
+  x = x.to(w1_.device());
   const int64_t s = options_.input_size;
   if (x.size(2) != s || x.size(3) != s) {
     x = (x.size(2) >= s && x.size(3) >= s) ? torch::adaptive_avg_pool2d(x, {s, s})
@@ -61,6 +61,10 @@ at::Tensor RandomConvFrameEncoder::encode(const at::Tensor& frames_in) const {
   at::Tensor e = torch::matmul(h, proj_);
   const double norm = options_.rms * std::sqrt(static_cast<double>(options_.dim));
   return e / e.norm(2, 1, /*keepdim=*/true).clamp_min(1e-8) * norm;
+}
+
+void RandomConvFrameEncoder::to(const c10::Device& device) {
+  for (at::Tensor* t : {&w1_, &b1_, &w2_, &b2_, &proj_}) *t = t->to(device);
 }
 
 std::string RandomConvFrameEncoder::name() const {

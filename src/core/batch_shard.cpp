@@ -39,12 +39,15 @@ BatchShardGuard::BatchShardGuard(BatchShard shard) : previous_(thread_shard()) {
 
 BatchShardGuard::~BatchShardGuard() { thread_shard() = std::move(previous_); }
 
+// Drawn on the CPU, then moved: the CUDA generators are never used, so none needs checkpointing.
 at::Tensor shard_randn(at::IntArrayRef sizes, c10::optional<at::Generator> generator, const at::TensorOptions& options) {
-  return draw_rows(sizes, [&](at::IntArrayRef s) { return at::randn(s, generator, options); });
+  const at::Tensor t = draw_rows(sizes, [&](at::IntArrayRef s) { return at::randn(s, generator, options.device(at::kCPU)); });
+  return t.to(options.device());
 }
 
 at::Tensor shard_rand(at::IntArrayRef sizes, c10::optional<at::Generator> generator, const at::TensorOptions& options) {
-  return draw_rows(sizes, [&](at::IntArrayRef s) { return at::rand(s, generator, options); });
+  const at::Tensor t = draw_rows(sizes, [&](at::IntArrayRef s) { return at::rand(s, generator, options.device(at::kCPU)); });
+  return t.to(options.device());
 }
 
 at::Tensor shard_normaliser(const at::Tensor& local) {

@@ -32,6 +32,10 @@ c10::Device parse_device(const std::string& text, const std::string& what) {
 
 c10::Device device_from_config(const Config& cfg) { return parse_device(cfg.get_or<std::string>("run.device", "cpu")); }
 
+void synchronize(const c10::Device& device) {
+  if (device.is_cuda()) torch::cuda::synchronize(device.has_index() ? device.index() : -1);
+}
+
 Precision precision_from_config(const Config& cfg) {
   const std::string p = cfg.get_or<std::string>("train.precision", "fp32");
   if (p == "fp32") return Precision::kFp32;

@@ -5,6 +5,7 @@
 
 #include <torch/torch.h>
 
+#include "memoryvam/core/device.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/memory/recap_compressor.h"
 
@@ -41,6 +42,13 @@ std::vector<RecapBenchRow> bench_recap(const MemoryConfig& config, const RecapBe
   torch::NoGradGuard no_grad;
   RecapCompressor recap(config.recap);
   recap->eval();
+  recap->to(options.device);
+  const auto on = [&](const at::Tensor& t) { return t.to(options.device); };
+  // A step's time on a GPU includes its queued kernels.
+  const auto ms_since = [&](Clock::time_point t0) {
+    core::synchronize(options.device);
+    return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+  };
   const auto& o = config.recap;
   const int64_t P = o.tokens_per_frame(), D = o.d_clip();
   std::vector<RecapBenchRow> rows;
@@ -48,27 +56,27 @@ std::vector<RecapBenchRow> bench_recap(const MemoryConfig& config, const RecapBe
     if (T < 1) throw Error("bench_recap: history lengths must be >= 1");
     RecapBenchRow row;
     row.history = T;
-    const at::Tensor frames = torch::randn({1, T, P, D});
+    const at::Tensor frames = on(torch::randn({1, T, P, D}));
 
     // Full recomputation: the whole history through the compressor each step.
-    HistoryBatch h{frames, torch::ones({1, T}, torch::kBool), torch::arange(T, torch::kLong).unsqueeze(0)};
+    HistoryBatch h{frames, on(torch::ones({1, T}, torch::kBool)), on(torch::arange(T, torch::kLong).unsqueeze(0))};
     // Streaming: hold exactly T frames (cap T, so every further step overwrites one slot) and time
     // append + memory. T = 1 restarts the episode each step.
     StreamingRecap s(recap, std::max<int64_t>(T, 2));
     if (T >= 2)
       for (int64_t t = 0; t < T; ++t) s.append(frames.select(1, t));
-    const at::Tensor x = torch::randn({1, P, D});
+    const at::Tensor x = on(torch::randn({1, P, D}));
     // The two modes alternate step by step so that both see the same machine load; run 0 is the warm-up.
     std::vector<double> full, stream;
     for (int64_t r = 0; r <= options.repeats; ++r) {
       auto t0 = Clock::now();
       at::Tensor g = recap(h).tokens;
-      const double full_ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+      const double full_ms = ms_since(t0);
       t0 = Clock::now();
       if (T == 1) s.reset();
       s.append(x);
       g = s.memory().tokens;
-      const double stream_ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+      const double stream_ms = ms_since(t0);
       if (r == 0) continue;
       full.push_back(full_ms);
       stream.push_back(stream_ms);

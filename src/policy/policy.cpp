@@ -6,6 +6,7 @@
 #include <torch/torch.h>
 
 #include "memoryvam/core/checkpoint.h"
+#include "memoryvam/core/device.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/seed.h"
 #include "memoryvam/core/shape.h"
@@ -16,6 +17,11 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+// A stage's time on a GPU: its queued kernels finish before the clock is read.
+double ms_since(Clock::time_point t0, const c10::Device& device) {
+  core::synchronize(device);
+  return ms_since(t0);
 }
 
 std::string toml_string(const std::string& s) {
@@ -85,7 +91,9 @@ static ProcessorOptions processor_options(const core::Config& cfg, PolicyModel& 
 }
 
 Policy Policy::from_config(const core::Config& cfg, std::vector<std::string> instructions) {
+  const c10::Device device = core::device_from_config(cfg);
   PolicyModel model(cfg);
+  model->to_device(device);
   PolicyProcessor proc(processor_options(cfg, model), NormStats::identity(model->action_dim()),
                        NormStats::identity(model->proprio_dim()), std::move(instructions));
   Policy p(PolicyConfig::from(cfg, model->horizon()), model, proc);
@@ -101,8 +109,9 @@ Policy Policy::load(const std::string& checkpoint_path, const std::vector<std::s
   core::Config cfg = core::Config::from_string(info.config_toml, checkpoint_path);
   // Only the runtime's own settings may change: the weights were trained for everything else.
   // recap.shuffle_history is the shuffled-memory control: the same weights reading a permuted history.
+  // run.device: a checkpoint written on one device runs on another.
   static const std::vector<std::string> kRuntimeKeys = {"policy.replan_every", "policy.max_steps", "cue_gate.tau",
-                                                        "recap.shuffle_history"};
+                                                        "recap.shuffle_history", "run.device"};
   for (const auto& o : runtime_overrides) {
     const size_t eq = o.find('=');
     if (eq == std::string::npos) throw Error("policy override \"" + o + "\" must read key=value");
@@ -111,18 +120,22 @@ Policy Policy::load(const std::string& checkpoint_path, const std::vector<std::s
     key.erase(0, key.find_first_not_of(" \t"));
     if (std::find(kRuntimeKeys.begin(), kRuntimeKeys.end(), key) == kRuntimeKeys.end())
       throw Error("cannot override \"" + key + "\" when loading a policy: only policy.replan_every, " +
-                  "policy.max_steps, cue_gate.tau and recap.shuffle_history change at run time; retrain to change the rest");
+                  "policy.max_steps, cue_gate.tau, recap.shuffle_history and run.device change at run time; retrain to "
+                  "change the rest");
     if (key == "recap.shuffle_history" && !memory::MemoryConfig::from(cfg).enabled())
       throw Error(checkpoint_path + ": the shuffled-memory control needs a checkpoint with memory, but its run.variant "
                   "is \"none\"");
-    cfg.set(key + "=" + o.substr(eq + 1), /*allow_new=*/key == "recap.shuffle_history");
+    cfg.set(key + "=" + o.substr(eq + 1), /*allow_new=*/key == "recap.shuffle_history" || key == "run.device");
   }
+  const c10::Device device = core::device_from_config(cfg);  // a GPU that is not there fails here, by name
   PolicyModel model(cfg);
   core::load_checkpoint(checkpoint_path, *model, nullptr, /*restore_rng=*/false);
+  // The processor normalises on the CPU, with the statistics the checkpoint carries.
   const auto& n = model->normalizer;
   PolicyProcessor proc(processor_options(cfg, model), NormStats{n->action_mean.clone(), n->action_std.clone()},
                        NormStats{n->proprio_mean.clone(), n->proprio_std.clone()},
                        cfg.get_or<std::vector<std::string>>("policy.instructions", {}));
+  model->to_device(device);
   Policy p(PolicyConfig::from(cfg, model->horizon()), model, proc);
   p.config_toml_ = info.config_toml;
   return p;
@@ -163,7 +176,7 @@ backbone::TextEncoding Policy::encode_text(const std::vector<std::string>& instr
   std::vector<at::Tensor> tokens, masks, pooled;
   for (const auto& s : instructions) {
     auto it = text_cache_.find(s);
-    if (it == text_cache_.end()) it = text_cache_.emplace(s, model_->text_encoder->encode({s})).first;
+    if (it == text_cache_.end()) it = text_cache_.emplace(s, model_->text_encoder->encode({s}).to(model_->device())).first;
     tokens.push_back(it->second.tokens);
     masks.push_back(it->second.mask);
     pooled.push_back(it->second.pooled);
@@ -182,16 +195,18 @@ Policy::Prepared Policy::prepare(const std::vector<PolicyObservation>& observati
   // Validate and normalise.
   auto t0 = Clock::now();
   p.processed = processor_.preprocess(observations, instructions);
+  p.processed.images = p.processed.images.to(model_->device());
+  if (p.processed.proprio.defined()) p.processed.proprio = p.processed.proprio.to(model_->device());
   p.text = encode_text(instructions);
-  timing.preprocess_ms += ms_since(t0);
+  timing.preprocess_ms += ms_since(t0, model_->device());
   // Frozen frame encoder: the history entry x_t (the backbone latent waits until a context needs the frame).
   t0 = Clock::now();
   const at::Tensor x = model_->embed_frames(p.processed.images);
-  timing.frame_encoder_ms += ms_since(t0);
+  timing.frame_encoder_ms += ms_since(t0, model_->device());
   // Streaming memory sees every frame.
   t0 = Clock::now();
   if (state_->memory) state_->memory->append(x);
-  timing.memory_ms += ms_since(t0);
+  timing.memory_ms += ms_since(t0, model_->device());
   // Recent frames: enough to pick r of them at the configured stride.
   state_->recent_frames.push_back({p.processed.images, at::Tensor()});
   const size_t keep = static_cast<size_t>((model_->context_frames() - 1) * config_.frame_stride + 1);
@@ -230,7 +245,7 @@ Policy::CallInputs Policy::call_inputs(const std::vector<PolicyObservation>& obs
   // G of everything observed so far (all-false when memory is off).
   auto t0 = Clock::now();
   in.batch.memory = state_->memory ? state_->memory->memory() : model_->no_memory(batch_);
-  timing.memory_ms += ms_since(t0);
+  timing.memory_ms += ms_since(t0, model_->device());
 
   // Context: r frames, every frame_stride-th back from the newest; before enough frames exist the oldest repeats.
   t0 = Clock::now();
@@ -241,7 +256,7 @@ Policy::CallInputs Policy::call_inputs(const std::vector<PolicyObservation>& obs
   std::vector<at::Tensor> ctx;
   for (int64_t i : picked) ctx.push_back(state_->recent_frames[i].latent);
   in.batch.context = torch::stack(ctx, 1);
-  timing.frame_encoder_ms += ms_since(t0);
+  timing.frame_encoder_ms += ms_since(t0, model_->device());
   in.batch.text = p.text;
   in.batch.proprio = p.processed.proprio;
   // This call's noise: the same draws whether the episode is planned alone or in a batch with others.
@@ -258,7 +273,7 @@ Policy::Planned Policy::plan(const PolicyBatch& batch, const at::Tensor& feature
   // Backbone features at the fixed feature noise level (Pathway 1).
   auto t0 = Clock::now();
   const backbone::BackboneFeatures features = model_->features(batch, feature_noise);
-  timing.backbone_ms += ms_since(t0);
+  timing.backbone_ms += ms_since(t0, model_->device());
 
   // Action chunk (Pathway 2), normalised.
   t0 = Clock::now();
@@ -267,9 +282,11 @@ Policy::Planned Policy::plan(const PolicyBatch& batch, const at::Tensor& feature
 
   // Cue Gate.
   t0 = Clock::now();
+  // What leaves plan() is on the CPU, whatever device computed it.
   if (model_->has_memory()) {
-    out.completion = model_->gate(features, batch).prob.to(torch::kFloat);
-    out.gate_inputs = {features.pooled, batch.memory.tokens, batch.memory.mask, batch.text.pooled};
+    out.completion = model_->gate(features, batch).prob.to(torch::kCPU, torch::kFloat);
+    const auto cpu = [](const at::Tensor& t) { return t.to(torch::kCPU); };
+    out.gate_inputs = {cpu(features.pooled), cpu(batch.memory.tokens), cpu(batch.memory.mask), cpu(batch.text.pooled)};
   } else {
     out.completion = torch::zeros({batch.context.size(0)}, torch::kFloat);
   }

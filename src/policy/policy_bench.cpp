@@ -59,6 +59,7 @@ PolicyBenchResult bench_policy(const core::Config& cfg, const PolicyBenchOptions
   PolicyBenchResult r;
   r.backbone = policy.model()->kind;
   r.variant = cfg.get<std::string>("run.variant");
+  r.device = policy.model()->device().str();
   r.num_envs = B;
   r.horizon = policy.horizon();
   r.replan_every = policy.config().replan_every;

@@ -102,8 +102,15 @@ at::Tensor PolicyModelImpl::frame_latents(const at::Tensor& images) {
   return autoencoder->to_latents(images);
 }
 
+void PolicyModelImpl::to_device(const c10::Device& device) {
+  to(device);
+  frame_encoder->to(device);
+  device_ = device;
+}
+
 memory::RecapOutput PolicyModelImpl::no_memory(int64_t batch) const {
-  return memory::RecapOutput::none(batch, memory_config.recap.num_queries(), memory_config.recap.dim());
+  return memory::RecapOutput::none(batch, memory_config.recap.num_queries(), memory_config.recap.dim(),
+                                   at::TensorOptions().device(device_));
 }
 
 memory::RecapOutput PolicyModelImpl::compress(const memory::HistoryBatch& history) {

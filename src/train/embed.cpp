@@ -5,6 +5,7 @@
 #include <spdlog/spdlog.h>
 #include <torch/torch.h>
 
+#include "memoryvam/core/device.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/progress.h"
 #include "memoryvam/data/hdf5_dataset.h"
@@ -24,7 +25,7 @@ data::EmbeddingCache embed_demos(const std::string& dataset_path, const backbone
     // The encoder takes the dataset's uint8 [B, H, W, 3] frames directly.
     std::vector<at::Tensor> parts;
     for (int64_t s = 0; s < T; s += batch) parts.push_back(encoder.encode(ep.agentview_rgb.narrow(0, s, std::min(batch, T - s))));
-    cache.demos[reader.info().demos[static_cast<size_t>(i)]] = at::cat(parts, 0).to(at::kFloat).contiguous();
+    cache.demos[reader.info().demos[static_cast<size_t>(i)]] = at::cat(parts, 0).to(at::kCPU, at::kFloat).contiguous();
     bar.update(1);
   }
   bar.finish();
@@ -32,7 +33,9 @@ data::EmbeddingCache embed_demos(const std::string& dataset_path, const backbone
 }
 
 std::string embed_dataset(const core::Config& cfg, const std::string& dataset_path, const std::string& out_path) {
+  const c10::Device device = core::device_from_config(cfg);  // a GPU that is not there fails here, by name
   auto encoder = backbone::make_frame_encoder(cfg);
+  encoder->to(device);
   const std::string out = out_path.empty() ? data::embedding_cache_path(dataset_path) : out_path;
   data::EmbeddingCache cache = embed_demos(dataset_path, *encoder);
   data::write_embedding_cache(out, cache, std::filesystem::path(dataset_path).filename().string());

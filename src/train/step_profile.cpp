@@ -9,6 +9,7 @@
 
 #include <torch/torch.h>
 
+#include "memoryvam/core/device.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/train/flop_count.h"
 
@@ -62,12 +63,18 @@ StepProfile profile_steps(TrainTask& task, GroupedOptimizer& optimizer, int64_t 
       const auto t0 = Clock::now();
       optimizer.zero_grad();
       const StepOutput out = task.compute_loss(s);
+      // On a GPU each phase's kernels finish before its clock is read (the component scopes inside the forward
+      // are not synchronised: there they time the launches).
+      const c10::Device device = out.loss.device();
+      core::synchronize(device);
       const auto t1 = Clock::now();
       t_scopes = nullptr;
       out.loss.backward();
+      core::synchronize(device);
       const auto t2 = Clock::now();
       optimizer.step(s);
       task.after_step(s);
+      core::synchronize(device);
       const auto t3 = Clock::now();
       if (s < warmup) continue;
       p.samples = out.samples;

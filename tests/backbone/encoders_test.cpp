@@ -2,6 +2,7 @@
 #include <cmath>
 
 #include <gtest/gtest.h>
+#include <torch/cuda.h>
 #include <torch/torch.h>
 
 #include "memoryvam/backbone/frame_encoder.h"
@@ -53,6 +54,19 @@ TEST(FrameEncoder, ShapeDeterminismAndScale) {
   o.seed = 5;
   EXPECT_LT(cosine(bb::RandomConvFrameEncoder(o).encode(frames.narrow(0, 0, 1)), e.narrow(0, 0, 1)), 0.5);
   EXPECT_THROW(enc.encode(torch::zeros({2, 64, 64})), mvam::Error);
+}
+
+TEST(FrameEncoder, ComputesOnItsDeviceFromFramesOnAnyDevice) {
+  bb::RandomConvFrameEncoder enc;
+  const at::Tensor frames = torch::randint(0, 256, {2, 64, 64, 3}, torch::kLong).to(torch::kByte);
+  EXPECT_TRUE(enc.device().is_cpu());
+  const at::Tensor e = enc.encode(frames);
+  if (!torch::cuda::is_available()) GTEST_SKIP() << "no CUDA device here: the GPU half runs under scripts/gpu_check.sh";
+  enc.to(torch::kCUDA);
+  const at::Tensor g = enc.encode(frames);  // CPU frames, GPU weights
+  EXPECT_TRUE(g.is_cuda());
+  EXPECT_TRUE(torch::allclose(g.cpu(), e, 1e-4, 1e-4));
+  EXPECT_TRUE(torch::allclose(enc.encode(frames.to(torch::kCUDA)).cpu(), e, 1e-4, 1e-4));
 }
 
 TEST(FrameEncoder, ObjectPositionsDoNotCollapse) {

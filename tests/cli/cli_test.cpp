@@ -68,6 +68,27 @@ TEST(Cli, EvalRefusesToOverrideATrainedSetting) {
   EXPECT_FALSE(fs::exists(out));
 }
 
+TEST(Cli, InferenceCommandsOnAMissingGpuFailByNameBeforeWriting) {
+  // (This machine has no CUDA device; the GPU check runs these commands where one exists.)
+  const std::string out = scratch("gpu"), data = scratch("gpu_data.hdf5");
+  std::ofstream(data) << "not read: the device is checked first";
+  const std::string gpu = " --set 'run.device=\"cuda\"'";
+  for (const std::string args :
+       {"eval --checkpoint models/membench/full.safetensors --tasks bowl_plate --episodes 1 --out " + out + gpu,
+        "serve --checkpoint models/membench/full.safetensors --port 0" + gpu,
+        "bench policy --preset tiny --calls 1" + gpu,
+        "bench memory --preset tiny --repeats 1" + gpu,
+        "embed --preset tiny --data " + data + " --out " + out + ".safetensors" + gpu}) {
+    const CliRun r = run(args, 120);
+    EXPECT_EQ(r.exit_code, 1) << args << "\n" << r.out;
+    EXPECT_NE(r.out.find("run.device = \"cuda\" but this libtorch sees no CUDA device"), std::string::npos)
+        << args << "\n" << r.out;
+    EXPECT_FALSE(fs::exists(out)) << args;
+    EXPECT_FALSE(fs::exists(out + ".safetensors")) << args;
+  }
+  fs::remove(data);
+}
+
 TEST(Cli, TrainGateRefusesAMemorylessCheckpoint) {
   const std::string out = scratch("gate");
   const CliRun r = run("train gate --checkpoint models/membench/none.safetensors --tasks bowl_plate --out " + out);

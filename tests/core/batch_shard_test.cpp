@@ -37,6 +37,18 @@ TEST(BatchShard, TheShardsRowsTogetherAreTheGlobalBatchsDraw) {
   EXPECT_EQ(current_batch_shard().count, 1);  // the guards put the plain shard back
 }
 
+TEST(BatchShard, DrawsForAGpuComeFromTheCpuGeneratorAndMatchTheCpuDraw) {
+  if (!at::hasCUDA()) GTEST_SKIP() << "no CUDA device here: the GPU half runs under scripts/gpu_check.sh";
+  const at::Tensor on_gpu = shard_randn({3, 5}, gen(7), at::TensorOptions().dtype(at::kFloat).device(at::kCUDA));
+  EXPECT_TRUE(on_gpu.is_cuda());
+  EXPECT_TRUE(at::equal(on_gpu.cpu(), at::randn({3, 5}, gen(7), at::kFloat)));
+  // Without a generator: the default CPU generator, which a checkpoint saves, advances; no CUDA generator does.
+  at::manual_seed(3);
+  const at::Tensor a = shard_rand({4}, c10::nullopt, at::TensorOptions().device(at::kCUDA));
+  at::manual_seed(3);
+  EXPECT_TRUE(at::equal(a.cpu(), at::rand({4})));
+}
+
 TEST(BatchShard, TheNormaliserIsTheGlobalOneOverTheShardCount) {
   // With sum_over_shards standing in for an all-reduce of two ranks that hold 3 and 5: (3 + 5) / 2 on each.
   BatchShardGuard guard({0, 2, [](const at::Tensor& t) { return t + 5.0; }});

@@ -2,6 +2,7 @@
 
 #include <limits>
 
+#include <torch/cuda.h>
 #include <torch/torch.h>
 
 #include "memoryvam/core/config.h"
@@ -235,6 +236,38 @@ TEST(Policy, LoadAcceptsRuntimeOverridesOnly) {
   // Architecture keys would not match the weights; out-of-range runtime values fail validation.
   EXPECT_THROW(Policy::load(dir.file("policy.safetensors"), {"action_head.dim=64"}), Error);
   EXPECT_THROW(Policy::load(dir.file("policy.safetensors"), {"policy.replan_every=99"}), Error);
+}
+
+// run.device is a runtime setting: the same checkpoint runs on the CPU or a GPU, with the same actions.
+TEST(Policy, LoadRunsOnTheDeviceRunDeviceNames) {
+  test::TempDir dir;
+  Policy p = Policy::from_config(tiny(), {kBowl});
+  p.save(dir.file("policy.safetensors"));
+  Policy cpu = Policy::load(dir.file("policy.safetensors"), {"run.device=\"cpu\""});
+  EXPECT_TRUE(cpu.model()->device().is_cpu());
+  if (!torch::cuda::is_available()) {
+    try {
+      Policy::load(dir.file("policy.safetensors"), {"run.device=\"cuda\""});
+      FAIL() << "a CUDA policy loaded on a machine without CUDA";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("run.device = \"cuda\""), std::string::npos) << e.what();
+    }
+    GTEST_SKIP() << "no CUDA device here: the GPU half runs under scripts/gpu_check.sh";
+  }
+  for (const std::string backbone : {"unet", "dit"}) {
+    Policy a = Policy::from_config(tiny(backbone), {kBowl});
+    a.save(dir.file(backbone + ".safetensors"));
+    Policy b = Policy::load(dir.file(backbone + ".safetensors"), {"run.device=\"cuda\""});
+    EXPECT_TRUE(b.model()->device().is_cuda());
+    a.reset();
+    b.reset();
+    for (int64_t t = 0; t < 3; ++t) {
+      const PolicyOutput x = a.infer(observation(t), kBowl), y = b.infer(observation(t), kBowl);
+      EXPECT_TRUE(y.actions.device().is_cpu());
+      EXPECT_TRUE(test::all_close(x.actions, y.actions, 1e-3)) << backbone << " step " << t;
+      EXPECT_NEAR(x.completion, y.completion, 1e-4) << backbone << " step " << t;
+    }
+  }
 }
 
 TEST(Policy, ObservedFramesGetTheirLatentsAtTheNextInferInOneBatch) {

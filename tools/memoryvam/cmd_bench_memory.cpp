@@ -4,6 +4,7 @@
 #include <nlohmann/json.hpp>
 
 #include "commands.h"
+#include "memoryvam/core/device.h"
 #include "memoryvam/core/matmul_peak.h"
 #include "memoryvam/memory/memory_config.h"
 #include "memoryvam/memory/recap_bench.h"
@@ -21,22 +22,25 @@ void add_bench_memory_command(CLI::App& app) {
   cmd->add_option("--repeats", bo->repeats, "timed steps per length and mode (median reported)")->capture_default_str();
   cmd->add_flag("--json", *json, "print JSON instead of a table");
   cmd->callback([opts, bo, json] {
-    const auto mc = memory::MemoryConfig::from(opts->resolve());
+    const core::Config cfg = opts->resolve();
+    const auto mc = memory::MemoryConfig::from(cfg);
+    bo->device = core::device_from_config(cfg);
     const auto rows = memory::bench_recap(mc, *bo);
-    const auto peak = core::measure_matmul_peak();
+    const auto peak = core::measure_matmul_peak(core::matmul_peak_size(bo->device), 10, bo->device);
     if (*json) {
       nlohmann::json out = nlohmann::json::array();
       for (const auto& r : rows)
         out.push_back({{"history", r.history}, {"full_ms", r.full_ms}, {"stream_ms", r.stream_ms},
                        {"speedup", r.speedup}, {"full_flops", r.full_flops}, {"stream_flops", r.stream_flops},
                        {"full_gflops_per_s", r.full_gflops}, {"stream_gflops_per_s", r.stream_gflops}});
-      std::printf("%s\n", nlohmann::json{{"preset", opts->preset}, {"matmul_peak_gflops_per_s", peak.gflops},
+      std::printf("%s\n", nlohmann::json{{"preset", opts->preset}, {"device", bo->device.str()},
+                                         {"matmul_peak_gflops_per_s", peak.gflops},
                                          {"matmul_peak_size", peak.size}, {"rows", out}}.dump(2).c_str());
       return;
     }
     // Rates are put next to this machine's matmul rate, measured in the same run.
-    std::printf("matmul peak (%lldx%lld float32, measured now): %.1f GFLOP/s\n", static_cast<long long>(peak.size),
-                static_cast<long long>(peak.size), peak.gflops);
+    std::printf("%s, matmul peak (%lldx%lld float32, measured now): %.1f GFLOP/s\n", bo->device.str().c_str(),
+                static_cast<long long>(peak.size), static_cast<long long>(peak.size), peak.gflops);
     std::printf("%8s %10s %10s %8s %12s %12s %10s %10s %7s %7s\n", "history", "full ms", "stream ms", "speedup",
                 "full MFLOP", "stream MFLOP", "full GF/s", "stream GF/s", "full %", "strm %");
     for (const auto& r : rows)

@@ -27,6 +27,7 @@ void add_bench_policy_command(CLI::App& app) {
     const auto& m = r.median_call;
     if (*json) {
       nlohmann::json out{{"preset", opts->preset},       {"backbone", r.backbone},
+                         {"device", r.device},
                          {"variant", r.variant},         {"num_envs", r.num_envs},
                          {"threads", r.threads},         {"parameters", r.parameters},
                          {"horizon", r.horizon},         {"replan_every", r.replan_every},
@@ -40,8 +41,8 @@ void add_bench_policy_command(CLI::App& app) {
       std::printf("%s\n", out.dump(2).c_str());
       return;
     }
-    std::printf("policy latency: preset %s, backbone %s, variant %s, %lld env(s), %lld threads, %.2fM parameters\n",
-                opts->preset.c_str(), r.backbone.c_str(), r.variant.c_str(), static_cast<long long>(r.num_envs),
+    std::printf("policy latency: preset %s, backbone %s, variant %s, %s, %lld env(s), %lld threads, %.2fM parameters\n",
+                opts->preset.c_str(), r.backbone.c_str(), r.variant.c_str(), r.device.c_str(), static_cast<long long>(r.num_envs),
                 static_cast<long long>(r.threads), r.parameters / 1e6);
     std::printf("infer() per call, median ms: preprocess %.2f | frame encoder %.2f | memory %.2f | backbone %.2f | "
                 "action %.2f | gate %.2f | postprocess %.2f | total %.2f (p90 %.2f, p99 %.2f; CPU time %.2f)\n",

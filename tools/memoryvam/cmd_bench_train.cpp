@@ -11,6 +11,7 @@
 #ifdef MVAM_WITH_SIM
 #include "memoryvam/collect/demonstrations.h"
 #endif
+#include "memoryvam/core/device.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/matmul_peak.h"
 #include "memoryvam/train/train_bench.h"
@@ -63,7 +64,8 @@ void add_bench_train_command(CLI::App& app) {
       throw;
     }
     if (!scratch.empty()) std::filesystem::remove_all(scratch);
-    const auto peak = core::measure_matmul_peak();
+    const c10::Device device = core::device_from_config(cfg);
+    const auto peak = core::measure_matmul_peak(core::matmul_peak_size(device), 10, device);
     if (*json) {
       nlohmann::json out = nlohmann::json::array();
       for (const auto& r : rows) {

@@ -16,7 +16,7 @@ namespace mvam::cli {
 void add_eval_gate_command(CLI::App& app) {
   struct Args {
     std::string checkpoint, out = "runs/eval_gate";
-    std::vector<std::string> data;
+    std::vector<std::string> data, overrides;
     std::vector<int64_t> slowdowns{1, 2};
     std::vector<double> thresholds{0.5, 0.9};
   };
@@ -31,8 +31,9 @@ void add_eval_gate_command(CLI::App& app) {
       ->check(probability());
   cmd->add_option("--out", a->out, "output folder (gate_replay.md, .csv, .json; episodes_x<k>.json)")
       ->capture_default_str();
+  cmd->add_option("--set", a->overrides, "runtime override: policy.replan_every, cue_gate.tau or run.device");
   cmd->callback([a] {
-    policy::Policy pol = policy::Policy::load(a->checkpoint);
+    policy::Policy pol = policy::Policy::load(a->checkpoint, a->overrides);
     const auto files = train::expand_dataset_paths(a->data);
     std::vector<std::pair<std::string, std::vector<metrics::EpisodeResult>>> rows;
     for (int64_t k : a->slowdowns)

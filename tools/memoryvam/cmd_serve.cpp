@@ -44,7 +44,7 @@ void add_serve_command(CLI::App& app) {
                   "wait after a frame for other connections' frames to plan in the same batched call")
       ->capture_default_str()
       ->check(CLI::Range(0.0, 1000.0));
-  cmd->add_option("--set", a->overrides, "runtime override: policy.replan_every, policy.max_steps or cue_gate.tau");
+  cmd->add_option("--set", a->overrides, "runtime override: policy.replan_every, policy.max_steps, cue_gate.tau or run.device");
   cmd->callback([a] {
     policy::Policy policy = policy::Policy::load(a->checkpoint, a->overrides);
     serve::wire::WireLimits limits;

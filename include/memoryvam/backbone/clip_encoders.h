@@ -51,6 +51,8 @@ class ClipFrameEncoder : public FrameEncoder {
  public:
   explicit ClipFrameEncoder(const ClipFrameEncoderOptions& options);
   at::Tensor encode(const at::Tensor& frames) const override;
+  void to(const c10::Device& device) override { model_->to(device); }
+  c10::Device device() const override { return model_->projection.device(); }
   int64_t dim() const override { return model_->options.embed_dim(); }
   /// "clip:<file name>:<fingerprint of the weights>:<sizes>" — embedding caches from other weights are refused.
   std::string name() const override { return name_; }

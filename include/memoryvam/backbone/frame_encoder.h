@@ -10,6 +10,7 @@
 #include <string>
 
 #include <ATen/core/Tensor.h>
+#include <c10/core/Device.h>
 
 namespace mvam::core {
 class Config;
@@ -23,7 +24,11 @@ class FrameEncoder {
   virtual ~FrameEncoder() = default;
   /// frames [B, 3, H, W]: uint8 in 0..255, or float in [-1, 1] (see frames_to_model) → embeddings [B, dim()].
   /// uint8 [B, H, W, 3] (the dataset layout) is accepted too. Runs without gradient; same input → same output.
+  /// The frames may be on any device; the embeddings are computed and returned on the encoder's device().
   virtual at::Tensor encode(const at::Tensor& frames) const = 0;
+  /// Moves the encoder's weights (the CPU until called).
+  virtual void to(const c10::Device& device) = 0;
+  virtual c10::Device device() const = 0;
   /// D_clip.
   virtual int64_t dim() const = 0;
   /// A short name recorded in embedding caches ("random_conv:seed=…:dim=512").
@@ -55,6 +60,8 @@ class RandomConvFrameEncoder : public FrameEncoder {
  public:
   explicit RandomConvFrameEncoder(const RandomConvFrameEncoderOptions& options = {});
   at::Tensor encode(const at::Tensor& frames) const override;
+  void to(const c10::Device& device) override;
+  c10::Device device() const override { return w1_.device(); }
   int64_t dim() const override { return options_.dim; }
   std::string name() const override;
 

@@ -48,7 +48,9 @@ class BatchShardGuard {
 };
 
 /// at::randn(sizes) where sizes[0] is this process's row count: the global batch's draw (sizes[0]·count rows) from
-/// `generator`, narrowed to this shard's rows.
+/// `generator`, narrowed to this shard's rows. The draw is made on the CPU (the default CPU generator when none is
+/// given) and then moved to options' device, so a run draws the same numbers on every device and a checkpoint's
+/// CPU generator state is the whole of its random state.
 at::Tensor shard_randn(at::IntArrayRef sizes, c10::optional<at::Generator> generator, const at::TensorOptions& options);
 /// The same for at::rand (uniform in [0, 1)).
 at::Tensor shard_rand(at::IntArrayRef sizes, c10::optional<at::Generator> generator, const at::TensorOptions& options);

@@ -18,6 +18,9 @@ c10::Device parse_device(const std::string& text, const std::string& what = "run
 /// The device `run.device` names (CPU when the key is absent, e.g. in configs of older checkpoints).
 c10::Device device_from_config(const Config& cfg);
 
+/// Waits for the work queued on a CUDA device (before reading a clock); nothing on the CPU.
+void synchronize(const c10::Device& device);
+
 /// Training arithmetic: fp32 everywhere, or bf16 autocast of the forward with fp32 weights, gradients and AdamW.
 enum class Precision { kFp32, kBf16 };
 /// `train.precision` ("fp32" when absent); "bf16" needs a CUDA run.device.

@@ -5,6 +5,8 @@
 //   const auto peak = mvam::core::measure_matmul_peak();   // e.g. {1024, 131.2 GFLOP/s}
 #include <cstdint>
 
+#include <c10/core/Device.h>
+
 namespace mvam::core {
 
 struct MatmulPeak {
@@ -12,7 +14,10 @@ struct MatmulPeak {
   double gflops = 0;     ///< 2n³ / median time
 };
 
-/// Median rate of `repeats` n×n float32 matmuls after one warm-up, with libtorch's and BLAS's current threads.
-MatmulPeak measure_matmul_peak(int64_t n = 1024, int repeats = 10);
+/// Median rate of `repeats` n×n float32 matmuls after one warm-up, with libtorch's and BLAS's current threads, on
+/// `device` (a GPU's rate needs a larger n than the CPU's 1024: matmul_peak_size picks one per device).
+MatmulPeak measure_matmul_peak(int64_t n = 1024, int repeats = 10, const c10::Device& device = c10::Device(c10::kCPU));
+/// The n that measures `device`'s rate: 1024 on the CPU, 8192 on a GPU.
+int64_t matmul_peak_size(const c10::Device& device);
 
 }  // namespace mvam::core

@@ -17,6 +17,8 @@ int64_t recap_step_flops(const RecapOptions& options, int64_t history_frames, bo
 
 struct RecapBenchOptions {
   std::vector<int64_t> history_lengths{1, 50, 200, 600};
+  /// Where the compressor runs (run.device).
+  c10::Device device{c10::kCPU};
   /// Timed steps per length and mode (after one warm-up step).
   int64_t repeats = 20;
   uint64_t seed = 0;

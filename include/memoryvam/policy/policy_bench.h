@@ -26,6 +26,7 @@ struct PolicyBenchOptions {
 
 struct PolicyBenchResult {
   std::string backbone, variant;
+  std::string device;  ///< run.device, e.g. "cpu" or "cuda:0"
   int64_t num_envs = 1, horizon = 0, replan_every = 0, parameters = 0, threads = 0;
   /// Median per stage over the timed calls (each stage's own median; total_ms is the median total).
   StageTiming median_call;

@@ -100,6 +100,12 @@ class PolicyModelImpl : public torch::nn::Module {
   /// action head (or action transformer). Everything else stays frozen.
   std::vector<at::Tensor> stage2_parameters();
 
+  /// Moves every part, the frame encoder included, to `device` (the text encoder stays on the CPU: its encodings
+  /// are cached per instruction and moved by the caller).
+  void to_device(const c10::Device& device);
+  /// Where the model computes (the CPU until to_device).
+  c10::Device device() const { return device_; }
+
   bool has_memory() const { return memory_config.enabled(); }
   int64_t horizon() const;
   int64_t action_dim() const;
@@ -122,6 +128,7 @@ class PolicyModelImpl : public torch::nn::Module {
 
  private:
   int64_t proprio_dim_ = 0;
+  c10::Device device_{c10::kCPU};
 };
 TORCH_MODULE(PolicyModel);
 
