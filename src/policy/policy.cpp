@@ -107,6 +107,8 @@ Policy Policy::load(const std::string& checkpoint_path, const std::vector<std::s
   const core::CheckpointInfo info = core::read_checkpoint_info(checkpoint_path);
   core::require_checkpoint_phase(checkpoint_path, info, "stage2", "a policy");
   core::Config cfg = core::Config::from_string(info.config_toml, checkpoint_path);
+  // Where the policy runs is this machine's choice, not the training run's: the CPU unless an override says.
+  cfg.set("run.device=\"cpu\"", /*allow_new=*/true);
   // Only the runtime's own settings may change: the weights were trained for everything else.
   // recap.shuffle_history is the shuffled-memory control: the same weights reading a permuted history.
   // run.device: a checkpoint written on one device runs on another.

@@ -5,6 +5,7 @@
 #include <torch/cuda.h>
 #include <torch/torch.h>
 
+#include "memoryvam/core/checkpoint.h"
 #include "memoryvam/core/config.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/module_io.h"
@@ -245,6 +246,19 @@ TEST(Policy, LoadRunsOnTheDeviceRunDeviceNames) {
   p.save(dir.file("policy.safetensors"));
   Policy cpu = Policy::load(dir.file("policy.safetensors"), {"run.device=\"cpu\""});
   EXPECT_TRUE(cpu.model()->device().is_cpu());
+  // A checkpoint trained on a GPU (its config says run.device = "cuda") runs on the CPU unless told otherwise.
+  {
+    core::Config trained_on_gpu = tiny();
+    trained_on_gpu.set("run.device=\"cuda\"");
+    core::CheckpointInfo info;
+    info.config_toml = trained_on_gpu.to_toml();
+    info.extra_json = R"({"label": "stage2"})";
+    core::save_checkpoint(dir.file("gpu_trained.safetensors"), *p.model(), nullptr, info);
+    Policy q = Policy::load(dir.file("gpu_trained.safetensors"));
+    EXPECT_TRUE(q.model()->device().is_cpu());
+    q.reset();
+    EXPECT_TRUE(torch::isfinite(q.infer(observation(0), kBowl).actions).all().item<bool>());
+  }
   if (!torch::cuda::is_available()) {
     try {
       Policy::load(dir.file("policy.safetensors"), {"run.device=\"cuda\""});

@@ -98,8 +98,9 @@ class Policy {
   /// statistics and the vocabulary policy.instructions (empty vocabulary: any instruction is accepted).
   /// `runtime_overrides` ("key=value", as core::Config::set takes) change how the loaded policy is driven, not
   /// what it computes: only policy.replan_every, policy.max_steps, cue_gate.tau, recap.shuffle_history (the
-  /// shuffled-memory control) and run.device (where it runs: a checkpoint from any device runs on any other) are
-  /// accepted; any other key throws mvam::Error. Inputs and outputs stay CPU tensors whatever the device.
+  /// shuffled-memory control) and run.device (where it runs, the CPU unless given: the device the checkpoint was
+  /// trained on does not matter) are accepted; any other key throws mvam::Error. Inputs and outputs stay CPU
+  /// tensors whatever the device.
   static Policy load(const std::string& checkpoint_path, const std::vector<std::string>& runtime_overrides = {});
   /// Writes model weights + processor state + config as a checkpoint that load() reads.
   void save(const std::string& path) const;
