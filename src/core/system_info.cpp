@@ -57,6 +57,16 @@ static BlasInfo detect_blas(std::vector<std::string>* candidates) {
   return b;
 }
 
+bool set_blas_threads(int threads) {
+  using SetFn = void (*)(int);
+  for (const char* name : {"openblas_set_num_threads", "mkl_set_num_threads"})
+    if (auto set = reinterpret_cast<SetFn>(dlsym(RTLD_DEFAULT, name))) {
+      set(threads);
+      return true;
+    }
+  return false;
+}
+
 SystemInfo system_info() {
   SystemInfo s;
   s.torch_version = TORCH_VERSION;

@@ -123,4 +123,13 @@ TEST(SystemInfo, FindsAnOptimisedBlas) {
   EXPECT_GT(s.intra_op_threads, 0);
 }
 
+TEST(SystemInfo, SetsTheBlasThreadCount) {
+  (void)torch::mm(torch::ones({8, 8}), torch::ones({8, 8}));
+  const int before = mvam::core::system_info().blas.threads;
+  ASSERT_TRUE(mvam::core::set_blas_threads(1));
+  EXPECT_EQ(mvam::core::system_info().blas.threads, 1);
+  ASSERT_TRUE(mvam::core::set_blas_threads(before));
+  EXPECT_EQ(mvam::core::system_info().blas.threads, before);
+}
+
 }  // namespace

@@ -2,8 +2,10 @@
 #include <cstdio>
 
 #include <fmt/format.h>
+#include <spdlog/spdlog.h>
 
 #include "commands.h"
+#include "memoryvam/core/system_info.h"
 #include "memoryvam/policy/policy.h"
 #include "memoryvam/serve/api_key.h"
 #include "memoryvam/serve/policy_server.h"
@@ -13,7 +15,7 @@ namespace mvam::cli {
 void add_serve_command(CLI::App& app) {
   struct Args {
     std::string checkpoint, host = "127.0.0.1", api_key_file;
-    int64_t port = 8000, max_connections = 64, max_history = 256;
+    int64_t port = 8000, max_connections = 64, max_history = 256, blas_threads = 1;
     double idle_timeout = 300, max_message_mb = 64, batch_window_ms = 1.0;
     bool allow_remote = false;
     std::vector<std::string> overrides;
@@ -45,7 +47,14 @@ void add_serve_command(CLI::App& app) {
       ->capture_default_str()
       ->check(CLI::Range(0.0, 1000.0));
   cmd->add_option("--set", a->overrides, "runtime override: policy.replan_every, policy.max_steps, cue_gate.tau or run.device");
+  cmd->add_option("--blas-threads", a->blas_threads,
+                  "BLAS threads (0 = the library's default); a second one gives the policy call the same latency at "
+                  "twice the CPU (bench/README.md)")
+      ->capture_default_str()
+      ->check(CLI::Range(int64_t{0}, int64_t{256}));
   cmd->callback([a] {
+    if (a->blas_threads > 0 && !core::set_blas_threads(static_cast<int>(a->blas_threads)))
+      spdlog::warn("serve: this BLAS has no thread setting; --blas-threads {} ignored", a->blas_threads);
     policy::Policy policy = policy::Policy::load(a->checkpoint, a->overrides);
     serve::wire::WireLimits limits;
     limits.max_message_bytes = static_cast<size_t>(a->max_message_mb * (1 << 20));

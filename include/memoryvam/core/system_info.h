@@ -26,6 +26,10 @@ struct SystemInfo {
 
 SystemInfo system_info();
 
+/// Sets the loaded BLAS's own thread count (OpenBLAS or MKL, found by symbol); false where the library has no such
+/// call. libtorch's intra-op threads are separate (torch::set_num_threads).
+bool set_blas_threads(int threads);
+
 /// Resolved paths of every shared object loaded into this process.
 std::vector<std::string> loaded_libraries();
 
