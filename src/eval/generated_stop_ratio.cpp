@@ -62,7 +62,7 @@ std::vector<at::Tensor> generated_videos(train::Stage1ModelImpl& model, const at
   for (size_t b = 0; b < frames.size(); ++b) {
     const auto i = static_cast<int64_t>(b);
     const at::Tensor z = at::cat({last.narrow(0, i, 1), pred[i].narrow(0, 0, frames[b])}, 0);  // [1 + n_b, C, h, w]
-    out.push_back(to_video_thwc(model.autoencoder->from_latents(z)));
+    out.push_back(to_video_thwc(decode_latents(model, z)));
   }
   return out;
 }

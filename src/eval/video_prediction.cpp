@@ -11,6 +11,7 @@
 
 #include "memoryvam/core/checkpoint.h"
 #include "memoryvam/core/config.h"
+#include "memoryvam/core/device.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/module_io.h"
 #include "memoryvam/core/progress.h"
@@ -32,6 +33,7 @@ namespace mvam::eval {
 namespace fs = std::filesystem;
 
 void VideoPredictionOptions::validate() const {
+  core::parse_device(device_, "--device");
   if (chunks_.empty()) throw Error("video prediction: give at least one rollout length (chunks)");
   for (int64_t c : chunks_)
     if (c < 1) throw Error("video prediction: rollout lengths must be >= 1 chunk, got " + std::to_string(c));
@@ -41,10 +43,22 @@ void VideoPredictionOptions::validate() const {
   if (fvd_size_ < 0) throw Error("video prediction: fvd_size must be >= 0 (0 = frames as decoded)");
 }
 
+namespace {
+c10::Device device_of(torch::nn::Module& module) {
+  const auto p = module.parameters();
+  return p.empty() ? c10::Device(c10::kCPU) : p.front().device();
+}
+}  // namespace
+
+at::Tensor decode_latents(train::Stage1ModelImpl& model, const at::Tensor& z) {
+  return model.autoencoder->from_latents(z.to(device_of(*model.autoencoder))).to(at::kCPU);
+}
+
 std::vector<HeldOutDemo> encode_heldout(const std::vector<std::string>& files, backbone::ImageAutoencoder& autoencoder,
                                         const backbone::FrameEncoder& encoder) {
   torch::NoGradGuard no_grad;
   autoencoder->eval();
+  const c10::Device device = device_of(*autoencoder);
   // A task outside the registry has no known goal length, so its demos have no t*.
   const std::vector<std::string> registered = sim::task_names();
   std::vector<HeldOutDemo> demos;
@@ -61,9 +75,9 @@ std::vector<HeldOutDemo> encode_heldout(const std::vector<std::string>& files, b
       d.frames = train::frames_for_autoencoder(ep.agentview_rgb, autoencoder->options.image_size());
       std::vector<at::Tensor> z;
       for (int64_t s = 0; s < T; s += 32)
-        z.push_back(autoencoder->to_latents(d.frames.narrow(0, s, std::min<int64_t>(32, T - s))));
+        z.push_back(autoencoder->to_latents(d.frames.narrow(0, s, std::min<int64_t>(32, T - s)).to(device)).to(at::kCPU));
       d.latents = at::cat(z, 0);
-      d.embeddings = encoder.encode(ep.agentview_rgb).to(at::kFloat);
+      d.embeddings = encoder.encode(ep.agentview_rgb).to(at::kCPU, at::kFloat);
       demos.push_back(std::move(d));
     }
   }
@@ -73,18 +87,21 @@ std::vector<HeldOutDemo> encode_heldout(const std::vector<std::string>& files, b
 at::Tensor predict_clips(train::Stage1ModelImpl& model, const at::Tensor& context,
                          const std::vector<std::string>& instructions, const std::vector<at::Tensor>& histories,
                          int64_t chunks, int64_t num_steps, uint64_t seed) {
-  const backbone::TextEncoding text = model.text_encoder->encode(instructions);
+  const c10::Device device = device_of(model);
+  const backbone::TextEncoding text = model.text_encoder->encode(instructions).to(device);
   backbone::VideoConditioning cond{text.tokens, text.mask, {}, {}};
   if (model.memory_config.in_backbone()) {
+    std::vector<at::Tensor> on_device;
+    for (const auto& h : histories) on_device.push_back(h.to(device));
     const memory::RecapOutput G =
-        model.recap(memory::training_history(histories, model.memory_config.history, /*training=*/false));
+        model.recap(memory::training_history(on_device, model.memory_config.history, /*training=*/false));
     cond.memory = G.tokens;
     cond.memory_mask = G.mask;
   }
   backbone::SampleOptions so;
   so.num_steps = num_steps;
   so.seed = seed;
-  return model.backbone->rollout(context, cond, chunks, so);
+  return model.backbone->rollout(context.to(device), cond, chunks, so).to(at::kCPU);
 }
 
 PredictionClips prediction_clips(const std::vector<HeldOutDemo>& demos, const backbone::VideoShape& shape,
@@ -183,7 +200,7 @@ VideoPredictionResult evaluate_video_prediction(train::Stage1ModelImpl& model, c
     // FVD reads every predicted frame: decode the whole rollout once, [B, L_pred, 3, S, S] in [0, 1].
     at::Tensor video;
     if (fvd_net) {
-      const at::Tensor rgb = model.autoencoder->from_latents(pred.flatten(0, 1)).add(1.0).div(2.0).clamp(0.0, 1.0);
+      const at::Tensor rgb = decode_latents(model, pred.flatten(0, 1)).add(1.0).div(2.0).clamp(0.0, 1.0);
       video = rgb.view({B, pred.size(1), rgb.size(1), rgb.size(2), rgb.size(3)});
     }
     const at::Tensor true_z = clips.future_latents.narrow(0, s, B);
@@ -191,7 +208,7 @@ VideoPredictionResult evaluate_video_prediction(train::Stage1ModelImpl& model, c
       const int64_t n = c * H;
       mse[c].push_back((pred.narrow(1, 0, n) - true_z.narrow(1, 0, n)).pow(2).mean({1, 2, 3, 4}));
       // Last predicted frame, decoded, vs the true frame.
-      const at::Tensor rgb = model.autoencoder->from_latents(pred.select(1, n - 1)).add(1.0).div(2.0).clamp(0.0, 1.0);
+      const at::Tensor rgb = decode_latents(model, pred.select(1, n - 1)).add(1.0).div(2.0).clamp(0.0, 1.0);
       const at::Tensor truth = clips.future_frames.narrow(0, s, B).select(1, n - 1);
       ssim_v[c].push_back(metrics::ssim(rgb, truth));
       psnr_v[c].push_back(metrics::psnr(rgb, truth));
@@ -332,6 +349,7 @@ VideoEvaluation compare_video_prediction(const std::vector<std::string>& checkpo
     const core::Config cfg = core::Config::from_string(info.config_toml, path);
     train::Stage1Model model(cfg);
     core::load_checkpoint(path, *model, nullptr, /*restore_rng=*/false);
+    model->to(core::parse_device(options.device(), "--device"));
     const backbone::VideoShape vs = model->backbone->video_shape();
     const auto autoencoder = core::module_state(*model->autoencoder);
     if (i == 0) {

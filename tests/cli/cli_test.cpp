@@ -78,10 +78,11 @@ TEST(Cli, InferenceCommandsOnAMissingGpuFailByNameBeforeWriting) {
         "serve --checkpoint models/membench/full.safetensors --port 0" + gpu,
         "bench policy --preset tiny --calls 1" + gpu,
         "bench memory --preset tiny --repeats 1" + gpu,
-        "embed --preset tiny --data " + data + " --out " + out + ".safetensors" + gpu}) {
+        "embed --preset tiny --data " + data + " --out " + out + ".safetensors" + gpu,
+        "eval-video --checkpoint " + data + " --data " + data + " --out " + out + " --device cuda"}) {
     const CliRun r = run(args, 120);
     EXPECT_EQ(r.exit_code, 1) << args << "\n" << r.out;
-    EXPECT_NE(r.out.find("run.device = \"cuda\" but this libtorch sees no CUDA device"), std::string::npos)
+    EXPECT_NE(r.out.find("\"cuda\" but this libtorch sees no CUDA device"), std::string::npos)
         << args << "\n" << r.out;
     EXPECT_FALSE(fs::exists(out)) << args;
     EXPECT_FALSE(fs::exists(out + ".safetensors")) << args;

@@ -15,7 +15,7 @@ void add_eval_video_command(CLI::App& app) {
     std::vector<int64_t> chunks{1, 2, 4, 8};
     int64_t windows = 2, batch = 8, steps = 0;
     uint64_t seed = 0;
-    std::string out = "runs/eval_video", lpips_weights, fvd_network;
+    std::string out = "runs/eval_video", lpips_weights, fvd_network, device = "cpu";
     int64_t fvd_size = 224;
     bool no_stop_ratio = false;
   };
@@ -36,12 +36,16 @@ void add_eval_video_command(CLI::App& app) {
   cmd->add_option("--fvd-size", a->fvd_size, "frame side the FVD network reads (0: as decoded)")
       ->check(CLI::NonNegativeNumber)->capture_default_str();
   cmd->add_flag("--no-stop-ratio", a->no_stop_ratio, "skip the stop ratio on generated video (Table 3c)");
+  cmd->add_option("--device", a->device, "where the models run: cpu, cuda or cuda:N (clips and scores stay on the CPU)")
+      ->capture_default_str();
   cmd->add_option("--out", a->out, "output folder (video_prediction.md, stop_ratio_generated.md; .csv, .json)")
       ->capture_default_str();
   cmd->callback([a] {
     eval::VideoPredictionOptions o;
     o.chunks(a->chunks).windows_per_demo(a->windows).batch_size(a->batch).num_steps(a->steps).seed(a->seed);
     o.lpips_weights(a->lpips_weights).fvd_network(a->fvd_network).fvd_size(a->fvd_size).stop_ratio(!a->no_stop_ratio);
+    o.device(a->device);
+    o.validate();  // a GPU that is not there fails here, by name, before any checkpoint or dataset is read
     const eval::VideoEvaluation e = eval::compare_video_prediction(a->checkpoints, a->data, o);
     core::make_dirs(a->out);
     eval::write_table(e.prediction, a->out, "video_prediction");

@@ -58,6 +58,8 @@ struct VideoPredictionOptions {
   TORCH_ARG(int64_t, fvd_size) = 224;
   /// compare_video_prediction also measures the stop ratio on generated video (eval/generated_stop_ratio.h).
   TORCH_ARG(bool, stop_ratio) = true;
+  /// Where compare_video_prediction runs the models ("cpu", "cuda", "cuda:N"); clips and scores stay on the CPU.
+  TORCH_ARG(std::string, device) = "cpu";
 
  public:
   void validate() const;
@@ -81,10 +83,14 @@ std::vector<HeldOutDemo> encode_heldout(const std::vector<std::string>& files, b
 
 /// The world model's rollout of `chunks` chunks for a batch of B clips: text conditioning from `instructions`
 /// [B], memory (when the model has Pathway 1) from `histories` [B] of [t + 1, D_clip] as evaluation reads them, and
-/// the sampler's noise from `seed`. context [B, r, C, h, w] -> [B, chunks · H_v, C, h, w].
+/// the sampler's noise from `seed`. context [B, r, C, h, w] -> [B, chunks · H_v, C, h, w]. Inputs and the result
+/// are CPU tensors; the rollout runs where the model is.
 at::Tensor predict_clips(train::Stage1ModelImpl& model, const at::Tensor& context,
                          const std::vector<std::string>& instructions, const std::vector<at::Tensor>& histories,
                          int64_t chunks, int64_t num_steps, uint64_t seed);
+
+/// Latents [n, C, h, w] (CPU) → frames [n, 3, S, S] in [−1, 1] on the CPU, decoded where the model's autoencoder is.
+at::Tensor decode_latents(train::Stage1ModelImpl& model, const at::Tensor& z);
 
 /// Held-out evaluation clips of one backbone geometry, built once and shared by every compared model.
 struct PredictionClips {
