@@ -17,6 +17,15 @@ option(MVAM_USE_CCACHE "Compile through ccache when it is installed" ON)
 # that has PyTorch but not MuJoCo, EGL/OSMesa, FFmpeg, PLplot or libpng: no sim, collect or eval area, and the CLI
 # without the commands that run the simulator (collect, eval, demo, ...).
 option(MVAM_WITH_SIM "Build the simulator, collection and evaluation areas and their commands" ON)
+# OFF: no policy server, wire codec or client library (no Boost or msgpack-cxx needed); needs MVAM_WITH_SIM=OFF, as
+# evaluation's served rollouts use the client.
+option(MVAM_WITH_SERVER "Build the policy server, its wire codec and client library and the serve command" ON)
+if(MVAM_WITH_SIM AND NOT MVAM_WITH_SERVER)
+  message(FATAL_ERROR "MVAM_WITH_SERVER=OFF needs MVAM_WITH_SIM=OFF too (evaluation's served rollouts use the client)")
+endif()
+# A folder of headers and libraries standing in for the Debian packages on a machine that has only PyTorch
+# (scripts/gpu_check.sh assembles it here and carries it there): cmake/MvamKit.cmake says what it holds.
+set(MVAM_DEPS_KIT "" CACHE PATH "dependency kit folder (scripts/gpu_check.sh); empty: the system's packages")
 
 # ccache must tolerate precompiled headers, or every PCH user misses the cache.
 find_program(CCACHE_PROGRAM ccache)
@@ -66,12 +75,16 @@ mvam_area(train DEPS policy data dist)
 # serve: the wire codec and the client library are libtorch-free libraries of their own, so a robot process links
 # them without libtorch; the server itself is the area library over policy.
 # eval's served rollouts (the example robot loop) use the client.
-mvam_torch_free_library(mvam_serve_wire serve/wire LIBS msgpackc-cxx Boost::headers)
-mvam_torch_free_library(mvam_serve_client serve/client LIBS mvam_serve_wire)
+if(MVAM_WITH_SERVER)
+  mvam_torch_free_library(mvam_serve_wire serve/wire LIBS msgpackc-cxx Boost::headers)
+  mvam_torch_free_library(mvam_serve_client serve/client LIBS mvam_serve_wire)
+endif()
 if(MVAM_WITH_SIM)
   mvam_area(eval DEPS train sim collect metrics nn mvam::plot mvam_serve_client)
 endif()
-mvam_area(serve DEPS policy mvam_serve_client)
+if(MVAM_WITH_SERVER)
+  mvam_area(serve DEPS policy mvam_serve_client)
+endif()
 
 # The one library target users link: every area that has sources.
 add_library(memoryvam INTERFACE)

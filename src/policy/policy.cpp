@@ -111,7 +111,6 @@ Policy Policy::load(const std::string& checkpoint_path, const std::vector<std::s
   cfg.set("run.device=\"cpu\"", /*allow_new=*/true);
   // Only the runtime's own settings may change: the weights were trained for everything else.
   // recap.shuffle_history is the shuffled-memory control: the same weights reading a permuted history.
-  // run.device: a checkpoint written on one device runs on another.
   static const std::vector<std::string> kRuntimeKeys = {"policy.replan_every", "policy.max_steps", "cue_gate.tau",
                                                         "recap.shuffle_history", "run.device"};
   for (const auto& o : runtime_overrides) {

@@ -24,7 +24,9 @@ int main(int argc, char** argv) {
   mvam::cli::add_train_command(app);
   mvam::cli::add_embed_command(app);
   mvam::cli::add_export_command(app);
+#ifdef MVAM_WITH_SERVER
   mvam::cli::add_serve_command(app);
+#endif
   mvam::cli::add_bench_policy_command(app);
 #ifdef MVAM_WITH_SIM
   // The commands that run the simulator or the evaluation (a -DMVAM_WITH_SIM=OFF build has none of them).

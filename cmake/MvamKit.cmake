@@ -1,0 +1,58 @@
+# MVAM_DEPS_KIT: the Debian packages' stand-ins on a machine that has PyTorch but none of them (a GPU box), as
+# scripts/gpu_check.sh assembles the folder here: include/ (fmt, spdlog, toml++, nlohmann, CLI, zlib.h, hdf5/),
+# lib/ (libhdf5 with the libraries it loads, libz) and googletest/ (GoogleTest's sources). fmt and spdlog are used
+# header-only, so every unit, GoogleTest included, compiles with libtorch's own flags (its C++ ABI setting).
+if(MVAM_WITH_SIM OR MVAM_WITH_SERVER)
+  message(FATAL_ERROR "MVAM_DEPS_KIT builds the libtorch-only configuration: add -DMVAM_WITH_SIM=OFF -DMVAM_WITH_SERVER=OFF")
+endif()
+foreach(need include/fmt/format.h include/spdlog/spdlog.h include/toml++/toml.h include/nlohmann/json.hpp
+             include/CLI/CLI.hpp include/zlib.h include/hdf5/hdf5.h)
+  if(NOT EXISTS ${MVAM_DEPS_KIT}/${need})
+    message(FATAL_ERROR "MVAM_DEPS_KIT=${MVAM_DEPS_KIT} has no ${need}; make the kit with scripts/gpu_check.sh kit")
+  endif()
+endforeach()
+# libtorch's flags (e.g. -D_GLIBCXX_USE_CXX11_ABI=0 in PyTorch's packages before 2.7) for every unit.
+separate_arguments(mvam_torch_flags UNIX_COMMAND "${TORCH_CXX_FLAGS}")
+add_compile_options(${mvam_torch_flags})
+
+set(kit_include ${MVAM_DEPS_KIT}/include)
+add_library(fmt::fmt INTERFACE IMPORTED)
+target_include_directories(fmt::fmt SYSTEM INTERFACE ${kit_include})
+target_compile_definitions(fmt::fmt INTERFACE FMT_HEADER_ONLY)
+add_library(spdlog::spdlog INTERFACE IMPORTED)
+target_include_directories(spdlog::spdlog SYSTEM INTERFACE ${kit_include})
+target_compile_definitions(spdlog::spdlog INTERFACE SPDLOG_HEADER_ONLY SPDLOG_FMT_EXTERNAL)
+target_link_libraries(spdlog::spdlog INTERFACE fmt::fmt)
+foreach(t nlohmann_json::nlohmann_json tomlplusplus::tomlplusplus CLI11::CLI11)
+  add_library(${t} INTERFACE IMPORTED)
+  target_include_directories(${t} SYSTEM INTERFACE ${kit_include})
+endforeach()
+# zlib: the kit's header, the machine's or the kit's library.
+find_library(MVAM_KIT_ZLIB NAMES z libz.so.1 PATHS ${MVAM_DEPS_KIT}/lib NO_DEFAULT_PATH)
+if(NOT MVAM_KIT_ZLIB)
+  find_library(MVAM_KIT_ZLIB NAMES z libz.so.1 REQUIRED)
+endif()
+add_library(ZLIB::ZLIB INTERFACE IMPORTED)
+target_include_directories(ZLIB::ZLIB SYSTEM INTERFACE ${kit_include})
+target_link_libraries(ZLIB::ZLIB INTERFACE ${MVAM_KIT_ZLIB})
+# HDF5's C library with the libraries it loads, found at run time through the kit's lib/ (RPATH).
+file(GLOB kit_hdf5 ${MVAM_DEPS_KIT}/lib/libhdf5*.so*)
+if(NOT kit_hdf5)
+  message(FATAL_ERROR "MVAM_DEPS_KIT=${MVAM_DEPS_KIT} has no lib/libhdf5*.so*")
+endif()
+list(GET kit_hdf5 0 kit_hdf5_lib)
+add_library(mvam::hdf5 INTERFACE IMPORTED)
+target_include_directories(mvam::hdf5 SYSTEM INTERFACE ${kit_include}/hdf5)
+target_link_libraries(mvam::hdf5 INTERFACE ${kit_hdf5_lib})
+set(CMAKE_BUILD_RPATH ${MVAM_DEPS_KIT}/lib)
+# GoogleTest from its sources, built with the same flags.
+if(MVAM_BUILD_TESTS)
+  set(INSTALL_GTEST OFF CACHE BOOL "" FORCE)
+  set(BUILD_GMOCK OFF CACHE BOOL "" FORCE)
+  add_subdirectory(${MVAM_DEPS_KIT}/googletest ${CMAKE_BINARY_DIR}/kit-googletest EXCLUDE_FROM_ALL)
+  foreach(t gtest gtest_main)
+    if(NOT TARGET GTest::${t})
+      add_library(GTest::${t} ALIAS ${t})
+    endif()
+  endforeach()
+endif()
