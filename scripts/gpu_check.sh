@@ -14,6 +14,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 KIT=build/gpu-kit
+BUILD=${GPU_CHECK_BUILD:-build/gpu}   # another folder reuses an earlier build (a dry run here: build/gpu-local)
 
 kit() {
   rm -rf "$KIT" && mkdir -p "$KIT/include/hdf5" "$KIT/lib" "$KIT/data"
@@ -45,22 +46,25 @@ torch.compiled_with_cxx11_abi(), "gpus", torch.cuda.device_count())'
   for tool in cmake ninja g++ c++; do printf '%s: %s\n' "$tool" "$(command -v $tool || echo missing)"; done
   local prefix; prefix=$("$py" -c 'import torch; print(torch.utils.cmake_prefix_path)')
   local gen=(); command -v ninja > /dev/null && gen=(-G Ninja)
+  # NCCL's process group where this PyTorch has CUDA and NCCL (a dry run on a CPU-only machine has neither).
+  local nccl; nccl=$("$py" -c 'import torch, torch.distributed as d
+print("ON" if torch.cuda.is_available() and d.is_available() and d.is_nccl_available() else "OFF")')
 
   echo "== configure and build (libtorch-only, against $prefix)"
   local t0=$SECONDS
-  cmake -S . -B build/gpu "${gen[@]}" -DCMAKE_BUILD_TYPE=Release -DCMAKE_PREFIX_PATH="$prefix" \
+  cmake -S . -B "$BUILD" "${gen[@]}" -DCMAKE_BUILD_TYPE=Release -DCMAKE_PREFIX_PATH="$prefix" \
       -DMVAM_WITH_SIM=OFF -DMVAM_WITH_SERVER=OFF -DMVAM_BUILD_BENCH=OFF -DMVAM_USE_CCACHE=OFF \
-      -DMVAM_WITH_NCCL=ON -DMVAM_DEPS_KIT="$PWD/$KIT"
+      -DMVAM_WITH_NCCL="$nccl" -DMVAM_DEPS_KIT="$PWD/$KIT"
   local tests=(mvam_test_core mvam_test_nn mvam_test_memory mvam_test_diffusion mvam_test_backbone
                mvam_test_policy mvam_test_train mvam_test_dist)
-  cmake --build build/gpu -j "$(nproc)" --target memoryvam_cli "${tests[@]}"
+  cmake --build "$BUILD" -j "$(nproc)" --target memoryvam_cli "${tests[@]}"
   echo "build: $((SECONDS - t0)) s"
 
   export LD_LIBRARY_PATH="$PWD/$KIT/lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
   echo "== model areas' tests (GPU halves run where CUDA is seen)"
   local failed=0
   for t in "${tests[@]}"; do
-    if timeout 300 "build/gpu/tests/$t" --gtest_brief=1 > "build/gpu-check/$t.log" 2>&1; then
+    if timeout 300 "$BUILD/tests/$t" --gtest_brief=1 > "build/gpu-check/$t.log" 2>&1; then
       echo "$t: passed ($(grep -c '^\[  SKIPPED' "build/gpu-check/$t.log" || true) skip lines)"
     else
       echo "$t: FAILED"; tail -30 "build/gpu-check/$t.log"; failed=1
@@ -68,7 +72,7 @@ torch.compiled_with_cxx11_abi(), "gpus", torch.cuda.device_count())'
   done
 
   echo "== one Stage 1 and one Stage 2 step at batch 1 (ms per step, peak GPU memory)"
-  local cli=build/gpu/bin/memoryvam
+  local cli=$BUILD/bin/memoryvam
   for preset in small paper; do
     for precision in fp32 bf16; do
       echo "-- $preset, $precision"
