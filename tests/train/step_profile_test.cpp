@@ -55,7 +55,9 @@ TEST(StepProfile, ForwardTimeLandsInTheScopesThatRan) {
   EXPECT_GE(p.components.at(kScopeData), 20.0);
   EXPECT_GE(p.components.at(kScopeBackbone), 40.0);
   EXPECT_LT(p.components.at("other"), p.components.at(kScopeData));
-  EXPECT_GE(p.forward_ms, p.components.at(kScopeData) + p.components.at(kScopeBackbone));
+  // Each figure is a median over the steps, and a sum of medians may exceed the median of the sums by the steps'
+  // jitter (seen once: 60.74 against 60.69 ms), hence the millisecond of slack; the sleeps are 60 ms together.
+  EXPECT_GE(p.forward_ms + 1.0, p.components.at(kScopeData) + p.components.at(kScopeBackbone));
   EXPECT_GE(p.step_ms, p.forward_ms);
   EXPECT_GT(p.backward_ms, 0.0);
   EXPECT_GT(p.optimizer_ms, 0.0);
