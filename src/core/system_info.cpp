@@ -59,7 +59,8 @@ static BlasInfo detect_blas(std::vector<std::string>* candidates) {
 
 bool set_blas_threads(int threads) {
   using SetFn = void (*)(int);
-  for (const char* name : {"openblas_set_num_threads", "mkl_set_num_threads"})
+  // MKL's C entry point by its real name (its lower-case symbol is the Fortran one, which takes a pointer).
+  for (const char* name : {"openblas_set_num_threads", "MKL_Set_Num_Threads"})
     if (auto set = reinterpret_cast<SetFn>(dlsym(RTLD_DEFAULT, name))) {
       set(threads);
       return true;

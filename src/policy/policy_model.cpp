@@ -105,12 +105,11 @@ at::Tensor PolicyModelImpl::frame_latents(const at::Tensor& images) {
 void PolicyModelImpl::to_device(const c10::Device& device) {
   to(device);
   frame_encoder->to(device);
-  device_ = device;
 }
 
 memory::RecapOutput PolicyModelImpl::no_memory(int64_t batch) const {
   return memory::RecapOutput::none(batch, memory_config.recap.num_queries(), memory_config.recap.dim(),
-                                   at::TensorOptions().device(device_));
+                                   at::TensorOptions().device(device()));
 }
 
 memory::RecapOutput PolicyModelImpl::compress(const memory::HistoryBatch& history) {

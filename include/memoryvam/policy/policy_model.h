@@ -103,8 +103,9 @@ class PolicyModelImpl : public torch::nn::Module {
   /// Moves every part, the frame encoder included, to `device` (the text encoder stays on the CPU: its encodings
   /// are cached per instruction and moved by the caller).
   void to_device(const c10::Device& device);
-  /// Where the model computes (the CPU until to_device).
-  c10::Device device() const { return device_; }
+  /// Where the model computes: where its modules are (the CPU until moved), read off an always-present buffer so
+  /// that a plain `to(device)` (as the trainers do) keeps it true.
+  c10::Device device() const { return normalizer->action_mean.device(); }
 
   bool has_memory() const { return memory_config.enabled(); }
   int64_t horizon() const;
@@ -128,7 +129,6 @@ class PolicyModelImpl : public torch::nn::Module {
 
  private:
   int64_t proprio_dim_ = 0;
-  c10::Device device_{c10::kCPU};
 };
 TORCH_MODULE(PolicyModel);
 
