@@ -61,9 +61,11 @@ void run_batch(policy::Policy& policy, const std::string& task, const RolloutOpt
     r.subgoals_total = envs[b].task().goal_length;
     if (!o.video_dir.empty() && first + b < o.videos) {
       core::make_dirs(o.video_dir);
+      sim::VideoWriterOptions video;
+      video.fps = static_cast<int>(sim::kControlHz);
       videos[b] = std::make_unique<sim::VideoWriter>(
           fmt::format("{}/{}_{}_{}_seed{}.mp4", o.video_dir, task, o.backbone, o.variant, r.seed), obs[b].width,
-          obs[b].height, sim::VideoWriterOptions{static_cast<int>(sim::kControlHz)});
+          obs[b].height, video);
       videos[b]->add_frame(obs[b].agentview_rgb.data());
     }
   }
