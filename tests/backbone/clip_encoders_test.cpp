@@ -9,14 +9,18 @@
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/safetensors.h"
 #include "support/fixture.h"
+#include "support/error_of.h"
+#include "backbone/clip_golden.h"
+
+using mvam::test::error_of;
 
 namespace bb = mvam::backbone;
 
 namespace {
-const std::string kDir = std::string(MVAM_TEST_DATA_DIR) + "/golden/clip/";
+using mvam::test::kClipGoldenDir;
 
 const mvam::core::TensorFile& golden() {
-  static const auto f = mvam::core::read_safetensors(kDir + "clip_golden.safetensors");
+  static const auto f = mvam::core::read_safetensors(kClipGoldenDir + "clip_golden.safetensors");
   return f;
 }
 const at::Tensor& g(const std::string& name) { return golden().tensors.at(name); }
@@ -28,27 +32,19 @@ mvam::core::Config clip_config(const std::string& weights) {
   cfg.set("frame_encoder.num_heads=4");
   cfg.set("text_encoder.kind=\"clip\"");
   cfg.set("text_encoder.weights=\"" + weights + "\"");
-  cfg.set("text_encoder.vocab=\"" + kDir + "vocab.json\"");
-  cfg.set("text_encoder.merges=\"" + kDir + "merges.txt\"");
+  cfg.set("text_encoder.vocab=\"" + kClipGoldenDir + "vocab.json\"");
+  cfg.set("text_encoder.merges=\"" + kClipGoldenDir + "merges.txt\"");
   cfg.set("text_encoder.num_heads=4");
   cfg.set("text_encoder.pooled_dim=16");
   return cfg;
 }
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const mvam::Error& e) {
-    return e.what();
-  }
-  return "";
-}
 }  // namespace
 
 TEST(ClipParity, TowersMatchOpenAIModelInBothNamings) {
   torch::NoGradGuard no_grad;
   for (const char* file : {"tiny_openai.safetensors", "tiny_hf.safetensors"}) {
-    const auto w = bb::read_clip_weights(kDir + file);
+    const auto w = bb::read_clip_weights(kClipGoldenDir + file);
     bb::ClipVision vision(bb::clip_vision_options(w, 4));
     bb::load_clip_vision(*vision, w);
     EXPECT_TRUE(mvam::test::all_close(vision->forward(g("pixels")), g("image_embeds"), 1e-5)) << file;
@@ -83,7 +79,7 @@ TEST(ClipParity, PreprocessingMatchesPIL) {
 }
 
 TEST(ClipEncoders, ConfiguredEncodersMatchTheReference) {
-  const auto cfg = clip_config(kDir + "tiny_hf.safetensors");
+  const auto cfg = clip_config(kClipGoldenDir + "tiny_hf.safetensors");
   const auto frames = bb::make_frame_encoder(cfg);
   EXPECT_EQ(frames->dim(), 16);
   EXPECT_EQ(frames->name().rfind("clip:tiny_hf.safetensors:", 0), 0u) << frames->name();
@@ -108,7 +104,7 @@ TEST(ClipEncoders, ConfiguredEncodersMatchTheReference) {
 }
 
 TEST(ClipEncoders, NormalizedEmbeddingsHaveUnitNorm) {
-  auto cfg = clip_config(kDir + "tiny_openai.safetensors");
+  auto cfg = clip_config(kClipGoldenDir + "tiny_openai.safetensors");
   cfg.set("frame_encoder.normalize=true");
   const auto frames = bb::make_frame_encoder(cfg);
   const at::Tensor e = frames->encode(g("image0").unsqueeze(0));
@@ -122,7 +118,7 @@ TEST(ClipEncoders, MissingSettingsAndSizeMismatchesAreNamed) {
   EXPECT_NE(error_of([&] { bb::make_frame_encoder(cfg); }).find("frame_encoder.weights is not set"), std::string::npos);
   cfg.set("frame_encoder.weights=\"/nonexistent/ViT-B-32.safetensors\"");
   EXPECT_NE(error_of([&] { bb::make_frame_encoder(cfg); }).find("no such file"), std::string::npos);
-  auto text_cfg = clip_config(kDir + "tiny_hf.safetensors");
+  auto text_cfg = clip_config(kClipGoldenDir + "tiny_hf.safetensors");
   text_cfg.set("text_encoder.pooled_dim=32");
   EXPECT_NE(error_of([&] { bb::make_text_encoder(text_cfg); }).find("set text_encoder.pooled_dim = 16"),
             std::string::npos);

@@ -8,22 +8,18 @@
 #include "memoryvam/backbone/clip_tokenizer.h"
 #include "memoryvam/core/error.h"
 #include "support/fixture.h"
+#include "support/error_of.h"
+#include "backbone/clip_golden.h"
+
+using mvam::test::error_of;
 
 namespace bb = mvam::backbone;
 
 namespace {
-const std::string kDir = std::string(MVAM_TEST_DATA_DIR) + "/golden/clip/";
+using mvam::test::kClipGoldenDir;
 
 bb::ClipTokenizer three_merges() { return bb::ClipTokenizer({{"l", "o"}, {"lo", "w</w>"}, {"e", "r</w>"}}); }
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const mvam::Error& e) {
-    return e.what();
-  }
-  return "";
-}
 }  // namespace
 
 TEST(ClipTokenizer, MergesByRankByHand) {
@@ -61,12 +57,12 @@ TEST(ClipTokenizer, CleansAndSplitsAsThePattern) {
 }
 
 TEST(ClipTokenizerParity, MatchesOpenAIReferenceInBothFileForms) {
-  std::ifstream in(kDir + "tokens.json");
-  ASSERT_TRUE(in) << "missing " << kDir << "tokens.json";
+  std::ifstream in(kClipGoldenDir + "tokens.json");
+  ASSERT_TRUE(in) << "missing " << kClipGoldenDir << "tokens.json";
   const auto golden = nlohmann::json::parse(in);
   const int64_t context = golden["context_length"];
-  const auto hf = bb::ClipTokenizer::from_files(kDir + "vocab.json", kDir + "merges.txt");
-  const auto openai = bb::ClipTokenizer::from_files("", kDir + "bpe_tiny.txt.gz");
+  const auto hf = bb::ClipTokenizer::from_files(kClipGoldenDir + "vocab.json", kClipGoldenDir + "merges.txt");
+  const auto openai = bb::ClipTokenizer::from_files("", kClipGoldenDir + "bpe_tiny.txt.gz");
   EXPECT_EQ(hf.vocab_size(), openai.vocab_size());
   for (size_t i = 0; i < golden["texts"].size(); ++i) {
     const std::string text = golden["texts"][i];

@@ -7,11 +7,12 @@
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/safetensors.h"
 #include "support/fixture.h"
+#include "backbone/clip_golden.h"
 
 namespace bb = mvam::backbone;
 
 namespace {
-const std::string kDir = std::string(MVAM_TEST_DATA_DIR) + "/golden/clip/";
+using mvam::test::kClipGoldenDir;
 
 // The error message of reading `f` (written to a temporary file) and building both towers, or "".
 std::string error_of(const mvam::core::TensorFile& f) {
@@ -32,8 +33,8 @@ std::string error_of(const mvam::core::TensorFile& f) {
 }  // namespace
 
 TEST(ClipWeights, BothNamingsGiveTheSameTowers) {
-  const auto hf = bb::read_clip_weights(kDir + "tiny_hf.safetensors");
-  const auto openai = bb::read_clip_weights(kDir + "tiny_openai.safetensors");
+  const auto hf = bb::read_clip_weights(kClipGoldenDir + "tiny_hf.safetensors");
+  const auto openai = bb::read_clip_weights(kClipGoldenDir + "tiny_openai.safetensors");
   EXPECT_EQ(hf.naming, bb::ClipNaming::kHuggingFace);
   EXPECT_EQ(openai.naming, bb::ClipNaming::kOpenAI);
   for (const auto* tower : {&hf.vision, &hf.text}) {
@@ -47,7 +48,7 @@ TEST(ClipWeights, BothNamingsGiveTheSameTowers) {
 }
 
 TEST(ClipWeights, SizesComeFromTheShapes) {
-  const auto w = bb::read_clip_weights(kDir + "tiny_openai.safetensors");
+  const auto w = bb::read_clip_weights(kClipGoldenDir + "tiny_openai.safetensors");
   const auto v = bb::clip_vision_options(w, 4);
   EXPECT_EQ(v.image_size(), 32);
   EXPECT_EQ(v.patch_size(), 8);
@@ -75,7 +76,7 @@ TEST(ClipWeights, ViTB32SizesAreTheDefaults) {
 }
 
 TEST(ClipWeights, BadTensorsAreNamed) {
-  const auto base = mvam::core::read_safetensors(kDir + "tiny_hf.safetensors");
+  const auto base = mvam::core::read_safetensors(kClipGoldenDir + "tiny_hf.safetensors");
   EXPECT_EQ(error_of(base), "");
 
   auto missing = base;
@@ -104,7 +105,7 @@ TEST(ClipWeights, BadTensorsAreNamed) {
 }
 
 TEST(ClipWeights, OpenAINamesAreNamedInTheirOwnScheme) {
-  auto f = mvam::core::read_safetensors(kDir + "tiny_openai.safetensors");
+  auto f = mvam::core::read_safetensors(kClipGoldenDir + "tiny_openai.safetensors");
   f.tensors.erase("visual.transformer.resblocks.1.mlp.c_proj.bias");
   EXPECT_NE(error_of(f).find("missing tensor 'visual.transformer.resblocks.1.mlp.c_proj.bias'"), std::string::npos);
 }

@@ -16,14 +16,14 @@ using mvam::test::make_clip;
 using mvam::test::randomize;
 
 namespace {
-bb::VideoDiTOptions tiny_options(bool memory) {
+bb::VideoDiTOptions tiny_dit_options(bool memory) {
   return bb::VideoDiTOptions::from(mvam::core::Config::load_preset("tiny"), memory);
 }
 }  // namespace
 
 TEST(VideoDiT, ShapesAndFeatures) {
   torch::manual_seed(0);
-  const auto o = tiny_options(true);
+  const auto o = tiny_dit_options(true);
   bb::VideoDiT dit(o);
   const auto c = make_clip(o, 2, 1);
   bb::DiTBlock block(bb::DiTBlockOptions(32, 32, 2, 16).ffn_mult(2));
@@ -49,7 +49,7 @@ TEST(VideoDiT, ShapesAndFeatures) {
 
 TEST(VideoDiT, MaskedMemoryTokensChangeNothing) {
   torch::manual_seed(0);
-  bb::VideoDiT with(tiny_options(true)), without(tiny_options(false));
+  bb::VideoDiT with(tiny_dit_options(true)), without(tiny_dit_options(false));
   randomize(*with, 2);
   auto state = mvam::core::module_state(*with);
   for (const auto& n : with->memory_parameter_names()) state.erase(n);
@@ -83,7 +83,7 @@ TEST(VideoDiT, MaskedMemoryTokensChangeNothing) {
 
 TEST(VideoDiT, VelocityLossMatchesTheHandComputedTarget) {
   torch::manual_seed(0);
-  const auto o = tiny_options(true);
+  const auto o = tiny_dit_options(true);
   bb::VideoDiT dit(o);
   randomize(*dit, 5);
   const auto c = make_clip(o, 2, 4);
@@ -103,7 +103,7 @@ TEST(VideoDiT, VelocityLossMatchesTheHandComputedTarget) {
 
 TEST(VideoDiT, OverfitsOneBatch) {
   torch::manual_seed(0);
-  const auto o = tiny_options(true);
+  const auto o = tiny_dit_options(true);
   bb::VideoDiT dit(o);
   const auto c = make_clip(o, 2, 8);
   auto gen = at::detail::createCPUGenerator(9);

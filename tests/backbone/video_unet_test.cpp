@@ -15,7 +15,7 @@ using mvam::test::make_clip;
 using mvam::test::randomize;
 
 namespace {
-bb::VideoUNetOptions tiny_options(bool memory) {
+bb::VideoUNetOptions tiny_unet_options(bool memory) {
   return bb::VideoUNetOptions::from(mvam::core::Config::load_preset("tiny"), memory);
 }
 bb::NoiseDraw fixed_draw(const mvam::test::VideoClip& c, uint64_t seed) {
@@ -60,7 +60,7 @@ TEST(VideoUNet, MemoryKeyValuesStartAsTheTextKeyValues) {
 
 TEST(VideoUNet, ShapesAndFeaturesMatchTheDeclaredDims) {
   torch::manual_seed(0);
-  const auto o = tiny_options(true);
+  const auto o = tiny_unet_options(true);
   bb::VideoUNet unet(o);
   const auto c = make_clip(o, 2, 1);
   const auto& s = o.shape;
@@ -94,7 +94,7 @@ TEST(VideoUNet, ShapesAndFeaturesMatchTheDeclaredDims) {
 
 TEST(VideoUNet, DecoupledBranchHasExactlyNoEffectWhenOff) {
   torch::manual_seed(0);
-  bb::VideoUNet with(tiny_options(true)), without(tiny_options(false));
+  bb::VideoUNet with(tiny_unet_options(true)), without(tiny_unet_options(false));
   randomize(*with, 3);
   // The memoryless model gets the same weights (all but the memory K/V).
   auto state = mvam::core::module_state(*with);
@@ -133,7 +133,7 @@ TEST(VideoUNet, DecoupledBranchHasExactlyNoEffectWhenOff) {
 
 TEST(VideoUNet, EdmLossMatchesTheHandComputedTarget) {
   torch::manual_seed(0);
-  const auto o = tiny_options(true);
+  const auto o = tiny_unet_options(true);
   bb::VideoUNet unet(o);
   randomize(*unet, 4);
   const auto c = make_clip(o, 2, 6);
@@ -161,7 +161,7 @@ TEST(VideoUNet, EdmLossMatchesTheHandComputedTarget) {
 
 TEST(VideoUNet, OverfitsOneBatchAndResumesToTheSameLoss) {
   torch::manual_seed(0);
-  const auto o = tiny_options(true);
+  const auto o = tiny_unet_options(true);
   bb::VideoUNet unet(o);
   const auto c = make_clip(o, 2, 8);
   const auto draw = fixed_draw(c, 9);

@@ -4,19 +4,13 @@
 
 #include "memoryvam/core/error.h"
 #include "support/fixture.h"
+#include "support/error_of.h"
+
+using mvam::test::error_of;
 
 namespace {
 
 using mvam::core::Config;
-
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const mvam::Error& e) {
-    return e.what();
-  }
-  return "";
-}
 
 TEST(Config, LoadsEveryPreset) {
   for (const char* name : {"tiny", "small", "paper"}) {

@@ -6,18 +6,12 @@
 #include "memoryvam/core/config.h"
 #include "memoryvam/core/device.h"
 #include "memoryvam/core/error.h"
+#include "support/error_of.h"
+
+using mvam::test::error_of;
 
 namespace mvam::core {
 namespace {
-
-std::string error_of(const std::function<void()>& fn) {
-  try {
-    fn();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
-}
 
 Config with(const std::string& device, const std::string& precision = "fp32") {
   return Config::from_string("[run]\ndevice = \"" + device + "\"\n[train]\nprecision = \"" + precision + "\"\n", "t");

@@ -19,11 +19,7 @@
 namespace mvam::eval {
 namespace {
 
-core::Config tiny(const std::string& variant) {
-  core::Config c = core::Config::load_preset("tiny");
-  c.set("run.variant=\"" + variant + "\"");
-  return c;
-}
+using mvam::test::tiny_config;
 
 // A synthetic demonstration relabelled as bowl_plate (goal length 1): its subgoal counts after step T / 2 + 1, so
 // t* = T / 2 + 2.
@@ -52,9 +48,9 @@ class GeneratedStopRatio : public ::testing::Test {
 
 TEST_F(GeneratedStopRatio, ClipsAreTheCompletedDemosCutAtTStar) {
   core::seed_everything(0);
-  train::Stage1Model model(tiny("full"));
+  train::Stage1Model model(tiny_config("unet", "full"));
   const backbone::VideoShape vs = model->backbone->video_shape();  // tiny: r = 2, H_v = 2
-  auto encoder = backbone::make_frame_encoder(tiny("full"));
+  auto encoder = backbone::make_frame_encoder(tiny_config("unet", "full"));
   const auto o = windows(6, 5);
   StopClips c = stop_clips(encode_heldout({file_}, model->autoencoder, *encoder), vs, metrics::stop_windows(o));
   ASSERT_EQ(c.size(), 2);  // the failed demo has no t*
@@ -81,8 +77,8 @@ TEST_F(GeneratedStopRatio, ClipsAreTheCompletedDemosCutAtTStar) {
 
 TEST_F(GeneratedStopRatio, RatioIsTheMotionOfTheTwoRolloutsByHand) {
   core::seed_everything(0);
-  train::Stage1Model model(tiny("full"));
-  auto encoder = backbone::make_frame_encoder(tiny("full"));
+  train::Stage1Model model(tiny_config("unet", "full"));
+  auto encoder = backbone::make_frame_encoder(tiny_config("unet", "full"));
   const auto o = windows(4, 3);
   const StopClips c = stop_clips(encode_heldout({file_}, model->autoencoder, *encoder),
       model->backbone->video_shape(), metrics::stop_windows(o));
@@ -120,8 +116,8 @@ TEST_F(GeneratedStopRatio, OnlyAModelWithPathwayOneReadsTheHistory) {
   for (const std::string variant : {"none", "full"}) {
     SCOPED_TRACE(variant);
     core::seed_everything(0);
-    train::Stage1Model model(tiny(variant));
-    auto encoder = backbone::make_frame_encoder(tiny(variant));
+    train::Stage1Model model(tiny_config("unet", variant));
+    auto encoder = backbone::make_frame_encoder(tiny_config("unet", variant));
     StopClips c = stop_clips(encode_heldout({file_}, model->autoencoder, *encoder),
         model->backbone->video_shape(), metrics::stop_windows(o));
     const double base = generated_stop_ratios(*model, c, o, sampling).ratios[0].motion_post;
@@ -135,7 +131,7 @@ TEST_F(GeneratedStopRatio, OnlyAModelWithPathwayOneReadsTheHistory) {
 // eval-video's Table 3c: one row per checkpoint over the completed demos, windows from the checkpoint's config.
 TEST_F(GeneratedStopRatio, EvalVideoAddsTable3cPerCheckpoint) {
   core::seed_everything(0);
-  const core::Config cfg = tiny("full");
+  const core::Config cfg = tiny_config("unet", "full");
   train::Stage1Model model(cfg);
   core::CheckpointInfo info;
   info.config_toml = cfg.to_toml();

@@ -23,11 +23,7 @@
 namespace mvam::eval {
 namespace {
 
-core::Config tiny(const std::string& variant) {
-  core::Config c = core::Config::load_preset("tiny");
-  c.set("run.variant=\"" + variant + "\"");
-  return c;
-}
+using mvam::test::tiny_config;
 
 class VideoPrediction : public ::testing::Test {
  protected:
@@ -41,11 +37,11 @@ class VideoPrediction : public ::testing::Test {
 
 TEST_F(VideoPrediction, ClipsAreTheWindowsOfTheHeldOutDemos) {
   core::seed_everything(0);
-  train::Stage1Model model(tiny("full"));
+  train::Stage1Model model(tiny_config("unet", "full"));
   const backbone::VideoShape vs = model->backbone->video_shape();  // tiny: r = 2, H_v = 2
   ASSERT_EQ(vs.context_frames, 2);
   ASSERT_EQ(vs.future_frames, 2);
-  auto encoder = backbone::make_frame_encoder(tiny("full"));
+  auto encoder = backbone::make_frame_encoder(tiny_config("unet", "full"));
   VideoPredictionOptions o;
   o.chunks({1, 2}).windows_per_demo(3);
   PredictionClips c = prediction_clips(encode_heldout({file_}, model->autoencoder, *encoder), vs, o);
@@ -74,8 +70,8 @@ TEST_F(VideoPrediction, ClipsAreTheWindowsOfTheHeldOutDemos) {
 
 TEST_F(VideoPrediction, ScoresMatchAByHandComputation) {
   core::seed_everything(0);
-  train::Stage1Model model(tiny("full"));
-  auto encoder = backbone::make_frame_encoder(tiny("full"));
+  train::Stage1Model model(tiny_config("unet", "full"));
+  auto encoder = backbone::make_frame_encoder(tiny_config("unet", "full"));
   VideoPredictionOptions o;
   o.chunks({1, 2}).windows_per_demo(2).batch_size(4).seed(7);
   PredictionClips c = prediction_clips(encode_heldout({file_}, model->autoencoder, *encoder),
@@ -123,8 +119,8 @@ TEST_F(VideoPrediction, ScoresMatchAByHandComputation) {
 TEST_F(VideoPrediction, LpipsAndFvdAreScoredWhenTheirWeightsAreGiven) {
   const std::string golden = std::string(MVAM_TEST_DATA_DIR) + "/golden/eval/";
   core::seed_everything(0);
-  train::Stage1Model model(tiny("full"));
-  auto encoder = backbone::make_frame_encoder(tiny("full"));
+  train::Stage1Model model(tiny_config("unet", "full"));
+  auto encoder = backbone::make_frame_encoder(tiny_config("unet", "full"));
   VideoPredictionOptions o;
   o.chunks({1, 2}).windows_per_demo(2).batch_size(4).seed(7);
   o.lpips_weights(golden + "lpips_weights.safetensors").fvd_network(golden + "tiny_video_features.pt").fvd_size(32);
@@ -177,8 +173,8 @@ TEST_F(VideoPrediction, OnlyAModelWithPathwayOneReadsTheHistory) {
   for (const std::string variant : {"none", "pathway2", "full"}) {
     SCOPED_TRACE(variant);
     core::seed_everything(0);
-    train::Stage1Model model(tiny(variant));
-    auto encoder = backbone::make_frame_encoder(tiny(variant));
+    train::Stage1Model model(tiny_config("unet", variant));
+    auto encoder = backbone::make_frame_encoder(tiny_config("unet", variant));
     PredictionClips c = prediction_clips(encode_heldout({file_}, model->autoencoder, *encoder),
         model->backbone->video_shape(), o);
     const double base = evaluate_video_prediction(*model, c, o).rows.back().latent_mse;
@@ -196,7 +192,7 @@ TEST_F(VideoPrediction, OnlyAModelWithPathwayOneReadsTheHistory) {
 TEST_F(VideoPrediction, ComparesCheckpointsOnlyWithTheSameAutoencoder) {
   auto save = [&](const std::string& name, uint64_t seed) {
     core::seed_everything(seed);
-    const core::Config c = tiny("full");
+    const core::Config c = tiny_config("unet", "full");
     train::Stage1Model model(c);
     core::CheckpointInfo info;
     info.config_toml = c.to_toml();

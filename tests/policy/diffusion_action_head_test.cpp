@@ -10,30 +10,25 @@
 #include "memoryvam/diffusion/sampling.h"
 #include "memoryvam/policy/diffusion_action_head.h"
 #include "support/fixture.h"
+#include "support/randomise.h"
 
 using namespace mvam;
 using namespace mvam::policy;
 
 namespace {
 
-DiffusionActionHeadOptions tiny_options(bool use_memory = true) {
+using mvam::test::randomise;
+
+DiffusionActionHeadOptions tiny_head_options(bool use_memory = true) {
   return DiffusionActionHeadOptions()
       .obs_dim(12).mem_dim(10).lang_dim(6).proprio_dim(3).max_obs_tokens(8).max_mem_tokens(4).use_memory(use_memory)
       .action_dim(7).horizon(8).dim(32).num_enc_layers(1).num_dec_layers(1).num_heads(2).head_dim(16).ffn_mult(2);
 }
 
-ActionCondition random_condition(int64_t B, uint64_t seed = 3) {
+ActionCondition random_head_condition(int64_t B, uint64_t seed = 3) {
   torch::manual_seed(seed);
   return {torch::randn({B, 6}), torch::randn({B, 8, 12}), torch::randn({B, 4, 10}), torch::ones({B, 4}, torch::kBool),
           torch::randn({B, 3})};
-}
-
-// adaLN-Zero starts every decoder block as the identity (its gates are 0); give every weight a random value so
-// that each input really reaches the output.
-void randomise(torch::nn::Module& m, uint64_t seed) {
-  torch::manual_seed(seed);
-  torch::NoGradGuard no_grad;
-  for (auto& p : m.parameters()) p.copy_(torch::randn_like(p) * 0.3);
 }
 
 }  // namespace
@@ -49,10 +44,10 @@ TEST(EdmPreconditioning, CoefficientsMatchHandComputedValues) {
 }
 
 TEST(DiffusionActionHead, DenoiserAppliesEdmPreconditioning) {
-  DiffusionActionHead head(tiny_options());
+  DiffusionActionHead head(tiny_head_options());
   randomise(*head, 11);
   torch::NoGradGuard no_grad;
-  const ActionCondition cond = random_condition(2);
+  const ActionCondition cond = random_head_condition(2);
   const EncodedContext ctx = head->encode(cond);
   const at::Tensor x = torch::randn({2, 8, 7});
   // σ = 0.5 and σ = 2 for the two rows (hand-computed coefficients as above).
@@ -79,7 +74,7 @@ TEST(DiffusionActionHead, ExponentialScheduleAndDdimStepMatchHandValues) {
 TEST(DiffusionActionHead, SamplerMatchesClosedFormWhenTheNetworkOutputsZero) {
   // With F ≡ 0 the denoiser is D(x; σ) = c_skip(σ)·x, so 10 DDIM steps multiply the start x_0 = 80·ε by
   // Π_i [r_i + (1 − r_i)·c_skip(σ_i)], r_i = σ_{i+1}/σ_i (r_9 = 0).
-  DiffusionActionHead head(tiny_options());
+  DiffusionActionHead head(tiny_head_options());
   {
     torch::NoGradGuard no_grad;
     head->action_out->weight.zero_();
@@ -87,7 +82,7 @@ TEST(DiffusionActionHead, SamplerMatchesClosedFormWhenTheNetworkOutputsZero) {
   }
   const at::Tensor noise = torch::randn({2, 8, 7});
   torch::NoGradGuard no_grad;
-  const at::Tensor a = head->sample_from(random_condition(2), noise);
+  const at::Tensor a = head->sample_from(random_head_condition(2), noise);
   double factor = 80.0;
   for (int i = 0; i < 10; ++i) {
     const double si = 80.0 * std::pow(0.001 / 80.0, i / 9.0);
@@ -99,10 +94,10 @@ TEST(DiffusionActionHead, SamplerMatchesClosedFormWhenTheNetworkOutputsZero) {
 }
 
 TEST(DiffusionActionHead, SamplerIsDeterministicForASeed) {
-  DiffusionActionHead head(tiny_options());
+  DiffusionActionHead head(tiny_head_options());
   randomise(*head, 5);
   torch::NoGradGuard no_grad;
-  const ActionCondition cond = random_condition(3);
+  const ActionCondition cond = random_head_condition(3);
   const at::Tensor a = head->sample(cond, 42), b = head->sample(cond, 42), c = head->sample(cond, 43);
   EXPECT_EQ(a.sizes(), (std::vector<int64_t>{3, 8, 7}));
   EXPECT_TRUE(torch::equal(a, b));
@@ -111,17 +106,17 @@ TEST(DiffusionActionHead, SamplerIsDeterministicForASeed) {
 
 TEST(DiffusionActionHead, PathwayTwoOffMakesTheHeadIndependentOfMemory) {
   torch::NoGradGuard no_grad;
-  ActionCondition c1 = random_condition(2, 1), c2 = c1;
+  ActionCondition c1 = random_head_condition(2, 1), c2 = c1;
   c2.memory = torch::randn({2, 4, 10}) * 5;  // different G, everything else equal
   // Pathway 2 off: no parameter reads G, the output is bit-identical.
-  DiffusionActionHead off(tiny_options(/*use_memory=*/false));
+  DiffusionActionHead off(tiny_head_options(/*use_memory=*/false));
   randomise(*off, 7);
   EXPECT_TRUE(torch::equal(off->sample(c1, 9), off->sample(c2, 9)));
   c2.memory = torch::Tensor();  // not even needed
   EXPECT_TRUE(torch::equal(off->sample(c1, 9), off->sample(c2, 9)));
   for (const auto& kv : off->named_parameters()) EXPECT_EQ(kv.key().find("mem"), std::string::npos) << kv.key();
   // Pathway 2 on (positive control): G changes the actions; a fully masked G does not.
-  DiffusionActionHead on(tiny_options(/*use_memory=*/true));
+  DiffusionActionHead on(tiny_head_options(/*use_memory=*/true));
   randomise(*on, 7);
   ActionCondition c3 = c1;
   c3.memory = torch::randn({2, 4, 10}) * 5;
@@ -132,20 +127,20 @@ TEST(DiffusionActionHead, PathwayTwoOffMakesTheHeadIndependentOfMemory) {
 }
 
 TEST(DiffusionActionHead, RejectsBadConditions) {
-  DiffusionActionHead head(tiny_options());
-  ActionCondition c = random_condition(2);
+  DiffusionActionHead head(tiny_head_options());
+  ActionCondition c = random_head_condition(2);
   c.obs = torch::randn({2, 9, 12});  // N_den = 9 > max_obs_tokens = 8
   EXPECT_THROW(head->encode(c), Error);
-  c = random_condition(2);
+  c = random_head_condition(2);
   c.memory = torch::randn({2, 4, 11});
   EXPECT_THROW(head->encode(c), Error);
-  c = random_condition(2);
+  c = random_head_condition(2);
   c.proprio = torch::Tensor();
   EXPECT_THROW(head->encode(c), Error);
 }
 
 TEST(DiffusionActionHead, TrainingSigmasFollowTheTruncatedLogLogistic) {
-  DiffusionActionHead head(tiny_options());
+  DiffusionActionHead head(tiny_head_options());
   auto gen = at::detail::createCPUGenerator(0);
   torch::manual_seed(0);
   const ActionCondition cond{torch::randn({4000, 6}), torch::randn({4000, 2, 12}), torch::randn({4000, 1, 10}), {},
@@ -164,8 +159,8 @@ TEST(DiffusionActionHead, TrainingSigmasFollowTheTruncatedLogLogistic) {
 TEST(DiffusionActionHead, OverfitsATinyDataset) {
   // Four conditions, each with its own action chunk; after training, sampling recovers each chunk.
   torch::manual_seed(0);
-  DiffusionActionHead head(tiny_options(/*use_memory=*/true));
-  const ActionCondition cond = random_condition(4, 21);
+  DiffusionActionHead head(tiny_head_options(/*use_memory=*/true));
+  const ActionCondition cond = random_head_condition(4, 21);
   const at::Tensor targets = torch::rand({4, 8, 7}) * 2 - 1;
   torch::optim::AdamW opt(head->parameters(), torch::optim::AdamWOptions(3e-3).weight_decay(0));
   auto gen = at::detail::createCPUGenerator(1);
@@ -193,10 +188,10 @@ TEST(DiffusionActionHead, OverfitsATinyDataset) {
 
 TEST(DiffusionActionHead, NoiseSamplesEqualTheLossOnRepeatedRows) {
   // Encoding once and noising each chunk k times must equal the loss on k adjacent copies of every row.
-  DiffusionActionHead head(tiny_options());
+  DiffusionActionHead head(tiny_head_options());
   randomise(*head, 4);
   torch::NoGradGuard no_grad;
-  const ActionCondition cond = random_condition(3, 9);
+  const ActionCondition cond = random_head_condition(3, 9);
   const at::Tensor actions = torch::randn({3, 8, 7});
   const int64_t k = 4;
   auto rep = [](const at::Tensor& t) { return t.repeat_interleave(4, 0); };
@@ -213,10 +208,10 @@ TEST(DiffusionActionHead, NoiseSamplesEqualTheLossOnRepeatedRows) {
 
 TEST(DiffusionActionHead, BatchedStepConditioningEqualsDenoisingStepByStep) {
   // sample_from computes every step's adaLN modulation in one pass; the reference runs denoise() per step.
-  DiffusionActionHead head(tiny_options().num_dec_layers(2).num_steps(6));
+  DiffusionActionHead head(tiny_head_options().num_dec_layers(2).num_steps(6));
   randomise(*head, 17);
   torch::NoGradGuard no_grad;
-  const ActionCondition cond = random_condition(3);
+  const ActionCondition cond = random_head_condition(3);
   const at::Tensor noise = torch::randn({3, 8, 7});
   const EncodedContext ctx = head->encode(cond);
   const at::Tensor sigmas = diffusion::exponential_sigmas(6, head->options.sigma_min(), head->options.sigma_max());

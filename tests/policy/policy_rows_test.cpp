@@ -14,16 +14,11 @@ using namespace mvam::policy;
 
 namespace {
 
-const std::string kBowl = "pick up the bowl and place it back on the plate";
+using mvam::test::tiny_config;
 
-core::Config tiny(const std::string& backbone, const std::string& variant) {
-  core::Config cfg = core::Config::load_preset("tiny");
-  cfg.set("run.backbone=\"" + backbone + "\"");
-  cfg.set("run.variant=\"" + variant + "\"");
-  return cfg;
-}
+using mvam::test::kBowl;
 
-PolicyObservation observation(int64_t step, int64_t env) {
+PolicyObservation env_observation(int64_t step, int64_t env) {
   at::Tensor img = torch::full({64, 64, 3}, 40 + 20 * env, torch::kByte);
   const int64_t x = (4 * step + 9 * env) % 48;
   img.slice(0, 20, 36).slice(1, x, x + 16).fill_(220);
@@ -43,7 +38,7 @@ TEST(PolicyRows, BatchedRowsEqualEachEpisodeAlone) {
   for (const std::string backbone : {"unet", "dit"})
     for (const std::string variant : {"full", "none"}) {
       SCOPED_TRACE(backbone + "/" + variant);
-      Policy proto = Policy::from_config(tiny(backbone, variant), {kBowl});
+      Policy proto = Policy::from_config(tiny_config(backbone, variant), {kBowl});
       {
         // Zero-initialised output layers would make every row's actions alike; perturb so rows depend on inputs.
         torch::NoGradGuard no_grad;
@@ -58,14 +53,14 @@ TEST(PolicyRows, BatchedRowsEqualEachEpisodeAlone) {
         together.push_back(episode_of(proto));
         for (int64_t t = 0; t + 1 < seen[e]; ++t)
           for (auto* p : {&alone.back(), &together.back()})
-            p->observe_batch({observation(t, static_cast<int64_t>(e))}, {kBowl});
+            p->observe_batch({env_observation(t, static_cast<int64_t>(e))}, {kBowl});
       }
       for (int round = 0; round < 2; ++round) {
         SCOPED_TRACE("call " + std::to_string(round));
         std::vector<PolicyObservation> obs;
         std::vector<Policy*> rows;
         for (size_t e = 0; e < seen.size(); ++e) {
-          obs.push_back(observation(seen[e] - 1 + round, static_cast<int64_t>(e)));
+          obs.push_back(env_observation(seen[e] - 1 + round, static_cast<int64_t>(e)));
           rows.push_back(&together[e]);
         }
         const std::vector<PolicyOutput> got = Policy::infer_rows(rows, obs, {kBowl, kBowl, kBowl});
@@ -84,11 +79,11 @@ TEST(PolicyRows, BatchedRowsEqualEachEpisodeAlone) {
 }
 
 TEST(PolicyRows, RowsMustShareOneModelAndBeSingleEpisodes) {
-  Policy a = Policy::from_config(tiny("unet", "full"), {kBowl});
-  Policy b = Policy::from_config(tiny("unet", "full"), {kBowl});
+  Policy a = Policy::from_config(tiny_config("unet", "full"), {kBowl});
+  Policy b = Policy::from_config(tiny_config("unet", "full"), {kBowl});
   a.reset(1);
   b.reset(1);
-  const auto o = observation(0, 0);
+  const auto o = env_observation(0, 0);
   EXPECT_THROW(Policy::infer_rows({&a, &b}, {o, o}, {kBowl, kBowl}), Error);
   Policy c = episode_of(a);
   c.reset(2);

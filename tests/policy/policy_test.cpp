@@ -20,14 +20,9 @@ using namespace mvam::policy;
 
 namespace {
 
-const std::string kBowl = "pick up the bowl and place it back on the plate";
+using mvam::test::tiny_config;
 
-core::Config tiny(const std::string& backbone = "unet", const std::string& variant = "full") {
-  core::Config cfg = core::Config::load_preset("tiny");
-  cfg.set("run.backbone=\"" + backbone + "\"");
-  cfg.set("run.variant=\"" + variant + "\"");
-  return cfg;
-}
+using mvam::test::kBowl;
 
 // A plain-tensor observation stream: a bright square that moves with the step, proprio that drifts.
 PolicyObservation observation(int64_t step, int64_t env = 0) {
@@ -47,7 +42,7 @@ void force_gate(Policy& p, double logit) {
 }  // namespace
 
 TEST(Policy, InferReturnsAChunkGateAndTimings) {
-  Policy p = Policy::from_config(tiny(), {kBowl});
+  Policy p = Policy::from_config(tiny_config(), {kBowl});
   p.reset();
   const PolicyOutput out = p.infer(observation(0), kBowl);
   EXPECT_EQ(out.actions.sizes(), (std::vector<int64_t>{8, 7}));
@@ -61,7 +56,7 @@ TEST(Policy, InferReturnsAChunkGateAndTimings) {
 }
 
 TEST(Policy, RunsAFullEpisodeAndStopsOnTheGate) {
-  Policy p = Policy::from_config(tiny(), {kBowl});
+  Policy p = Policy::from_config(tiny_config(), {kBowl});
   // Gate forced shut (q ≈ 0): the episode runs to t_max with a replan every 4 steps.
   force_gate(p, -50.0);
   ActionChunker chunker(p, 1, /*max_steps=*/20, /*replan_every=*/4);
@@ -98,7 +93,7 @@ TEST(Policy, RunsAFullEpisodeAndStopsOnTheGate) {
 }
 
 TEST(Policy, ChunkerHandsOutTheChunkInOrder) {
-  Policy p = Policy::from_config(tiny(), {kBowl});
+  Policy p = Policy::from_config(tiny_config(), {kBowl});
   force_gate(p, -50.0);
   // Reference chunk from a direct call on a fresh episode.
   p.reset();
@@ -111,7 +106,7 @@ TEST(Policy, ChunkerHandsOutTheChunkInOrder) {
 }
 
 TEST(Policy, BatchedEnvironmentsKeepTheirMemoriesApart) {
-  Policy p = Policy::from_config(tiny(), {kBowl, "swap the 2 bowls on their plates using the empty plate"});
+  Policy p = Policy::from_config(tiny_config(), {kBowl, "swap the 2 bowls on their plates using the empty plate"});
   const std::vector<std::string> instr{kBowl, "swap the 2 bowls on their plates using the empty plate"};
   // Run env 0 with the same stream twice, next to two different env-1 streams: env 0's outputs must not change.
   auto run = [&](int64_t env1_offset) {
@@ -131,7 +126,7 @@ TEST(Policy, BatchedEnvironmentsKeepTheirMemoriesApart) {
 }
 
 TEST(Policy, RejectsBadObservationsAndUnknownInstructions) {
-  Policy p = Policy::from_config(tiny(), {kBowl});
+  Policy p = Policy::from_config(tiny_config(), {kBowl});
   EXPECT_THROW(p.infer(observation(0), kBowl), Error);  // no reset()
   p.reset();
   PolicyObservation o = observation(0);
@@ -154,7 +149,7 @@ TEST(Policy, RejectsBadObservationsAndUnknownInstructions) {
 
 TEST(Policy, SaveLoadRoundTripsWeightsStatisticsAndVocabulary) {
   test::TempDir dir;
-  Policy p = Policy::from_config(tiny(), {kBowl});
+  Policy p = Policy::from_config(tiny_config(), {kBowl});
   p.save(dir.file("policy.safetensors"));
   Policy q = Policy::load(dir.file("policy.safetensors"));
   EXPECT_EQ(q.processor().instructions(), std::vector<std::string>{kBowl});
@@ -171,7 +166,7 @@ TEST(Policy, EveryVariantAndBackboneRunsAnEpisodeStep) {
   for (const std::string backbone : {"unet", "dit"}) {
     for (const std::string variant : {"none", "pathway1", "pathway2", "full"}) {
       SCOPED_TRACE(backbone + "/" + variant);
-      Policy p = Policy::from_config(tiny(backbone, variant), {kBowl});
+      Policy p = Policy::from_config(tiny_config(backbone, variant), {kBowl});
       EXPECT_EQ(p.model()->has_memory(), variant != "none");
       EXPECT_EQ(static_cast<bool>(p.model()->action_head), backbone == "unet");
       EXPECT_EQ(static_cast<bool>(p.model()->action_transformer), backbone == "dit");
@@ -228,7 +223,7 @@ TEST(PolicyModel, PaperPresetBuildsForBothBackbonesWithThePapersMemorySizes) {
 
 TEST(Policy, LoadAcceptsRuntimeOverridesOnly) {
   test::TempDir dir;
-  Policy p = Policy::from_config(tiny(), {kBowl});
+  Policy p = Policy::from_config(tiny_config(), {kBowl});
   p.save(dir.file("policy.safetensors"));
   Policy q = Policy::load(dir.file("policy.safetensors"), {"policy.replan_every=2", "cue_gate.tau = 0.8"});
   EXPECT_EQ(q.config().replan_every, 2);
@@ -242,13 +237,13 @@ TEST(Policy, LoadAcceptsRuntimeOverridesOnly) {
 // run.device is a runtime setting: the same checkpoint runs on the CPU or a GPU, with the same actions.
 TEST(Policy, LoadRunsOnTheDeviceRunDeviceNames) {
   test::TempDir dir;
-  Policy p = Policy::from_config(tiny(), {kBowl});
+  Policy p = Policy::from_config(tiny_config(), {kBowl});
   p.save(dir.file("policy.safetensors"));
   Policy cpu = Policy::load(dir.file("policy.safetensors"), {"run.device=\"cpu\""});
   EXPECT_TRUE(cpu.model()->device().is_cpu());
   // A checkpoint trained on a GPU (its config says run.device = "cuda") runs on the CPU unless told otherwise.
   {
-    core::Config trained_on_gpu = tiny();
+    core::Config trained_on_gpu = tiny_config();
     trained_on_gpu.set("run.device=\"cuda\"");
     core::CheckpointInfo info;
     info.config_toml = trained_on_gpu.to_toml();
@@ -269,7 +264,7 @@ TEST(Policy, LoadRunsOnTheDeviceRunDeviceNames) {
     GTEST_SKIP() << "no CUDA device here: the GPU half runs under scripts/gpu_check.sh";
   }
   for (const std::string backbone : {"unet", "dit"}) {
-    Policy a = Policy::from_config(tiny(backbone), {kBowl});
+    Policy a = Policy::from_config(tiny_config(backbone), {kBowl});
     a.save(dir.file(backbone + ".safetensors"));
     Policy b = Policy::load(dir.file(backbone + ".safetensors"), {"run.device=\"cuda\""});
     EXPECT_TRUE(b.model()->device().is_cuda());
@@ -285,7 +280,7 @@ TEST(Policy, LoadRunsOnTheDeviceRunDeviceNames) {
 }
 
 TEST(Policy, ObservedFramesGetTheirLatentsAtTheNextInferInOneBatch) {
-  Policy p = Policy::from_config(tiny(), {kBowl});
+  Policy p = Policy::from_config(tiny_config(), {kBowl});
   // The batched latents equal one frame at a time (what an observe-only step used to compute).
   std::vector<at::Tensor> images;
   for (int64_t t = 0; t < 3; ++t)
@@ -295,7 +290,7 @@ TEST(Policy, ObservedFramesGetTheirLatentsAtTheNextInferInOneBatch) {
     EXPECT_TRUE(test::all_close(batched.narrow(0, t, 1), p.model()->frame_latents(images[t]), 1e-5, 1e-5));
   // Frames observed without infer() reach the backbone's context (memory off, so the context is the only way):
   // the chunk after them differs from the chunk of an episode that starts at the same frame; a replay is exact.
-  Policy q = Policy::from_config(tiny("unet", "none"), {kBowl});
+  Policy q = Policy::from_config(tiny_config("unet", "none"), {kBowl});
   {
     // Fresh adaLN-Zero decoders ignore their conditioning; perturb every weight so the context reaches the actions.
     torch::NoGradGuard no_grad;

@@ -12,7 +12,7 @@ using namespace mvam;
 using namespace mvam::policy;
 
 namespace {
-const std::string kBowl = "pick up the bowl and place it back on the plate";
+using mvam::test::kBowl;
 
 PolicyProcessor make_processor() {
   NormStats a{torch::tensor({0.f, 1.f, 2.f, 3.f, 4.f, 5.f, 6.f}), torch::full({7}, 2.f)};

@@ -11,7 +11,7 @@ using namespace mvam;
 using namespace mvam::policy;
 
 namespace {
-VideoFormerOptions tiny_options() {
+VideoFormerOptions tiny_former_options() {
   return VideoFormerOptions(/*in_dim=*/12).dim(16).num_latents(3).max_frames(5).num_layers(2).num_heads(2).head_dim(8)
       .ffn_mult(2);
 }
@@ -19,7 +19,7 @@ VideoFormerOptions tiny_options() {
 
 TEST(VideoFormer, OutputShapeIsFramesTimesLatents) {
   torch::manual_seed(0);
-  VideoFormer vf(tiny_options());
+  VideoFormer vf(tiny_former_options());
   const at::Tensor z = vf(torch::randn({2, 4, 6, 12}));  // B=2, F=4, N_tok=6, D_vis=12
   EXPECT_EQ(z.sizes(), (std::vector<int64_t>{2, 4 * 3, 16}));
   EXPECT_TRUE(torch::isfinite(z).all().item<bool>());
@@ -41,7 +41,7 @@ TEST(VideoFormer, PaperPresetGives280TokensOfWidth384) {
 
 TEST(VideoFormer, EveryFrameInfluencesEveryOutputThroughTemporalAttention) {
   torch::manual_seed(1);
-  VideoFormer vf(tiny_options().num_layers(1));
+  VideoFormer vf(tiny_former_options().num_layers(1));
   torch::NoGradGuard no_grad;
   const at::Tensor x = torch::randn({1, 3, 6, 12});
   at::Tensor y = x.clone();
@@ -55,7 +55,7 @@ TEST(VideoFormer, EveryFrameInfluencesEveryOutputThroughTemporalAttention) {
 }
 
 TEST(VideoFormer, RejectsBadInputs) {
-  VideoFormer vf(tiny_options());
+  VideoFormer vf(tiny_former_options());
   EXPECT_THROW(vf(torch::randn({1, 6, 6, 12})), Error);  // F = 6 > max_frames = 5
   EXPECT_THROW(vf(torch::randn({1, 4, 6, 11})), Error);  // wrong feature width
   EXPECT_THROW(vf(torch::randn({4, 6, 12})), Error);     // missing frame axis

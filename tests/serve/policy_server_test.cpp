@@ -16,13 +16,17 @@
 #include "memoryvam/serve/client/policy_client.h"
 #include "memoryvam/serve/policy_server.h"
 #include "serve/tiny_policy.h"
+#include "support/error_of.h"
+#include "support/fixture.h"
+
+using mvam::test::error_of;
 
 using namespace mvam;
 using namespace mvam::serve;
 
 namespace {
 
-const std::string kBowl = "pick up the bowl and place it back on the plate";
+using mvam::test::kBowl;
 const std::string kKey = "test-key";
 
 wire::ObservationMessage message(int64_t step, int64_t env = 0) {
@@ -58,15 +62,6 @@ struct RunningServer {
   PolicyServer server;
   std::thread thread;
 };
-
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
-}
 
 // Chunks of one episode run over a client: infer every 4th frame, observe the rest.
 std::vector<std::vector<float>> client_episode(PolicyClient& c, int64_t steps, int64_t env) {

@@ -15,7 +15,7 @@ using namespace mvam::serve;
 
 namespace {
 
-const std::string kBowl = "pick up the bowl and place it back on the plate";
+using mvam::test::kBowl;
 
 policy::Policy tiny_policy() { return test::serve_tiny_policy(); }
 

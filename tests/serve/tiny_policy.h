@@ -8,13 +8,12 @@
 
 #include "memoryvam/core/config.h"
 #include "memoryvam/policy/policy.h"
+#include "support/fixture.h"
 
 namespace mvam::test {
 
-inline const std::string kServeInstruction = "pick up the bowl and place it back on the plate";
-
 inline policy::Policy serve_tiny_policy() {
-  policy::Policy p = policy::Policy::from_config(core::Config::load_preset("tiny"), {kServeInstruction});
+  policy::Policy p = policy::Policy::from_config(core::Config::load_preset("tiny"), {kBowl});
   torch::NoGradGuard no_grad;
   torch::manual_seed(16);
   for (auto& t : p.model()->parameters())

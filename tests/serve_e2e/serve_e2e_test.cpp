@@ -17,10 +17,11 @@
 #include "memoryvam/policy/policy.h"
 #include "serve/tiny_policy.h"
 #include "support/temp_dir.h"
+#include "support/fixture.h"
 
 namespace {
 
-const std::string kBowl = "pick up the bowl and place it back on the plate";
+using mvam::test::kBowl;
 const std::string kKey = "e2e-Secret-Key-1234";
 
 std::string read_file(const std::string& path) {

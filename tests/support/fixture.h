@@ -8,9 +8,21 @@
 
 #include <ATen/ATen.h>
 
+#include "memoryvam/core/config.h"
 #include "support/temp_dir.h"
 
 namespace mvam::test {
+
+/// The bowl→plate task's instruction: the language the policy and server tests condition on.
+inline const std::string kBowl = "pick up the bowl and place it back on the plate";
+
+/// The tiny preset with run.backbone and run.variant set.
+inline core::Config tiny_config(const std::string& backbone = "unet", const std::string& variant = "full") {
+  core::Config cfg = core::Config::load_preset("tiny");
+  cfg.set("run.backbone=\"" + backbone + "\"");
+  cfg.set("run.variant=\"" + variant + "\"");
+  return cfg;
+}
 
 /// Max |a - b| over all elements (both converted to double).
 inline double max_abs_diff(const at::Tensor& a, const at::Tensor& b) {
