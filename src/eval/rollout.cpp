@@ -78,12 +78,15 @@ void run_batch(policy::Policy& policy, const std::string& task, const RolloutOpt
       gate_episode[b] = static_cast<int64_t>(gate->episodes.size());
       gate->episodes.push_back({task, res[b].seed, false});
     }
+  chunker.compute_stopped(o.compute_ended);
   chunker.reset();
 
-  // Lockstep: every environment gets an observation each step; finished ones keep their last frame.
+  // Lockstep: every environment gets an observation each step; finished ones keep their last frame (and cost no
+  // policy compute: the chunker plans for the running ones only).
   std::vector<policy::PolicyObservation> pobs(n);
   while (std::find(finished.begin(), finished.end(), false) != finished.end()) {
-    for (int64_t b = 0; b < n; ++b) pobs[b] = to_policy_observation(obs[b]);
+    for (int64_t b = 0; b < n; ++b)
+      if (!finished[b]) pobs[b] = to_policy_observation(obs[b]);
     const policy::ChunkStep step = chunker.step(pobs, instructions);
     // What the gate read at this replan and whether the task was complete in the frame it read.
     if (gate && step.replanned)
@@ -113,6 +116,7 @@ void run_batch(policy::Policy& policy, const std::string& task, const RolloutOpt
       if (s.done) {
         r.end_reason = metrics::env_end_reason(s.end_reason);
         finished[b] = true;
+        chunker.end(b);
       } else if (step.reason[b] == policy::StopReason::kMaxSteps) {
         r.end_reason = metrics::EndReason::kTMax;
         finished[b] = true;
@@ -121,10 +125,12 @@ void run_batch(policy::Policy& policy, const std::string& task, const RolloutOpt
     bar.update(0, fmt::format("{} step {}/{}", task, chunker.steps(), horizon));
   }
   for (int64_t b = 0; b < n; ++b) {
-    // q while the episode ran: the lockstep batch keeps stepping an ended environment on its last frame.
+    // q at every decision the episode took, as the served rollouts record it: one per executed action, plus the
+    // one that fired when the gate stopped it (the chunker's trace goes on, unread, after an episode ended).
     const auto& trace = chunker.gate_trace(b);
+    const int64_t decisions = res[b].steps + (res[b].end_reason == metrics::EndReason::kGate ? 1 : 0);
     res[b].gate_trace.assign(trace.begin(),
-                             trace.begin() + std::min<int64_t>(static_cast<int64_t>(trace.size()), res[b].steps + 1));
+                             trace.begin() + std::min<int64_t>(static_cast<int64_t>(trace.size()), decisions));
     if (videos[b]) videos[b]->close();
     if (frames) frames->push_back(torch::stack(kept[b]));
     if (gate) gate->episodes[gate_episode[b]].success_at_end = res[b].success;

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <numeric>
 
 #include <torch/torch.h>
 
@@ -169,8 +170,40 @@ void Policy::reset(int64_t batch) {
     const auto& h = model_->memory_config.history;
     state_->memory = std::make_unique<memory::StreamingRecap>(model_->recap, h.t_hist(), h.overflow());
   }
-  batch_ = batch;
+  batch_ = episodes_ = batch;
+  rows_.resize(static_cast<size_t>(batch));
+  std::iota(rows_.begin(), rows_.end(), 0);
   calls_ = 0;
+}
+
+void Policy::keep_rows(const std::vector<int64_t>& rows) {
+  if (!state_) throw Error("Policy::keep_rows: call reset(B) first");
+  if (rows.empty()) throw Error("Policy::keep_rows: keep at least one row (call reset() for new episodes)");
+  // Positions of the kept rows among the rows computed now.
+  std::vector<int64_t> positions;
+  size_t at = 0;
+  for (size_t i = 0; i < rows.size(); ++i) {
+    if (i > 0 && rows[i] <= rows[i - 1])
+      throw Error("Policy::keep_rows: rows must be strictly increasing, got " + std::to_string(rows[i - 1]) +
+                  " before " + std::to_string(rows[i]));
+    while (at < rows_.size() && rows_[at] < rows[i]) ++at;
+    if (at == rows_.size() || rows_[at] != rows[i])
+      throw Error("Policy::keep_rows: row " + std::to_string(rows[i]) + " is not one of the rows still computed");
+    positions.push_back(static_cast<int64_t>(at));
+  }
+  if (positions.size() == rows_.size()) return;
+  const at::Tensor index = torch::tensor(positions, torch::kLong).to(model_->device());
+  for (auto& f : state_->recent_frames) {
+    f.image = f.image.index_select(0, index);
+    if (f.latent.defined()) f.latent = f.latent.index_select(0, index);
+  }
+  rows_ = rows;
+  batch_ = static_cast<int64_t>(rows.size());
+}
+
+at::Tensor Policy::kept(const at::Tensor& whole) const {
+  if (batch_ == episodes_) return whole;
+  return whole.index_select(0, torch::tensor(rows_, torch::kLong).to(whole.device()));
 }
 
 backbone::TextEncoding Policy::encode_text(const std::vector<std::string>& instructions) {
@@ -204,9 +237,18 @@ Policy::Prepared Policy::prepare(const std::vector<PolicyObservation>& observati
   t0 = Clock::now();
   const at::Tensor x = model_->embed_frames(p.processed.images);
   timing.frame_encoder_ms += ms_since(t0, model_->device());
-  // Streaming memory sees every frame.
+  // Streaming memory sees every frame; it keeps reset()'s rows, so the rows keep_rows() dropped get zeros.
   t0 = Clock::now();
-  if (state_->memory) state_->memory->append(x);
+  if (state_->memory) {
+    if (batch_ == episodes_) {
+      state_->memory->append(x);
+    } else {
+      std::vector<int64_t> whole_shape = x.sizes().vec();
+      whole_shape[0] = episodes_;
+      state_->memory->append(
+          torch::zeros(whole_shape, x.options()).index_copy_(0, torch::tensor(rows_, torch::kLong).to(x.device()), x));
+    }
+  }
   timing.memory_ms += ms_since(t0, model_->device());
   // Recent frames: enough to pick r of them at the configured stride.
   state_->recent_frames.push_back({p.processed.images, at::Tensor()});
@@ -245,7 +287,12 @@ Policy::CallInputs Policy::call_inputs(const std::vector<PolicyObservation>& obs
   CallInputs in;
   // G of everything observed so far (all-false when memory is off).
   auto t0 = Clock::now();
-  in.batch.memory = state_->memory ? state_->memory->memory() : model_->no_memory(batch_);
+  if (state_->memory) {
+    const memory::RecapOutput g = state_->memory->memory();
+    in.batch.memory = {kept(g.tokens), kept(g.mask)};
+  } else {
+    in.batch.memory = model_->no_memory(batch_);
+  }
   timing.memory_ms += ms_since(t0, model_->device());
 
   // Context: r frames, every frame_stride-th back from the newest; before enough frames exist the oldest repeats.
@@ -310,8 +357,10 @@ BatchPolicyOutput Policy::infer_batch(const std::vector<PolicyObservation>& obse
   BatchPolicyOutput out;
   const CallInputs in = call_inputs(observations, instructions, out.timing);
   c10::InferenceMode inference;
-  const at::Tensor feature_noise = model_->backbone->feature_noise(batch_, in.feature_seed).to(in.batch.context.device());
-  Planned planned = plan(in.batch, feature_noise, model_->action_noise(batch_, in.action_seed), out.timing);
+  // The whole batch's draws, so that a kept row gets the noise it would have got with every row computed.
+  const at::Tensor feature_noise =
+      kept(model_->backbone->feature_noise(episodes_, in.feature_seed)).to(in.batch.context.device());
+  Planned planned = plan(in.batch, feature_noise, kept(model_->action_noise(episodes_, in.action_seed)), out.timing);
   out.actions = finish_call(planned.actions, out.timing);
   out.completion = planned.completion;
   out.gate_inputs = planned.gate_inputs;

@@ -1,6 +1,9 @@
 // The trained checkpoints that `memoryvam demo` evaluates (models/membench/): they load with today's code and drive
 // a short episode, so a change of format or architecture cannot silently break them.
+#include <algorithm>
 #include <filesystem>
+#include <string>
+#include <vector>
 
 #include <torch/torch.h>
 
@@ -32,6 +35,44 @@ void expect_short_episode(const std::string& file, bool memory) {
 }
 
 TEST(ShippedCheckpoints, FullModelLoadsAndActs) { expect_short_episode("full.safetensors", true); }
+
+// Ended episodes stop costing policy compute (policy::ActionChunker plans for the running ones only): the trained
+// policy's episodes end at different steps, by the gate, an overshoot or t_max, and each one's gate trace is the one
+// it has when every ended episode is still computed in lockstep (the reference path). Smaller batches round
+// differently, and a closed loop can amplify that (docs/policy.md: 1 of 100 episodes ended at another replan), so the
+// traces are compared where both episodes ran, to 1e-3: a row given another environment's data differs by far more.
+void expect_same_episodes_without_ended_rows(const std::vector<std::string>& overrides) {
+  const std::string path = std::string(MVAM_SOURCE_DIR) + "/models/membench/full.safetensors";
+  mvam::policy::Policy policy = mvam::policy::Policy::load(path, overrides);
+  mvam::eval::RolloutOptions o;
+  o.episodes = 6;
+  o.videos = 0;
+  std::vector<mvam::metrics::EpisodeResult> runs[2];
+  for (const bool reference : {false, true}) {
+    o.compute_ended = reference;
+    runs[reference] = mvam::eval::run_rollouts(policy, "bowl_x3", o);
+  }
+  const auto& fast = runs[0];
+  const auto& ref = runs[1];
+  ASSERT_EQ(fast.size(), ref.size());
+  int64_t shortest = ref[0].steps, longest = ref[0].steps;
+  for (size_t i = 0; i < ref.size(); ++i) {
+    SCOPED_TRACE("episode " + std::to_string(i));
+    EXPECT_NO_THROW(fast[i].validate());
+    const size_t both = std::min(fast[i].gate_trace.size(), ref[i].gate_trace.size());
+    EXPECT_GT(both, 0u);
+    for (size_t t = 0; t < both; ++t) EXPECT_NEAR(fast[i].gate_trace[t], ref[i].gate_trace[t], 1e-3) << "step " << t;
+    shortest = std::min(shortest, ref[i].steps);
+    longest = std::max(longest, ref[i].steps);
+  }
+  // Otherwise no row was ever dropped and the comparison would be vacuous.
+  EXPECT_LT(shortest, longest);
+}
+
+TEST(ShippedCheckpoints, EpisodesComeOutAsWhenEndedOnesAreStillComputed) { expect_same_episodes_without_ended_rows({}); }
+TEST(ShippedCheckpoints, EpisodesComeOutAsWhenEndedOnesAreStillComputedShuffled) {
+  expect_same_episodes_without_ended_rows({"recap.shuffle_history=true"});
+}
 TEST(ShippedCheckpoints, MemorylessModelLoadsAndActs) { expect_short_episode("none.safetensors", false); }
 
 }  // namespace

@@ -91,3 +91,67 @@ TEST(PolicyRows, RowsMustShareOneModelAndBeSingleEpisodes) {
   EXPECT_THROW(Policy::infer_rows({&a}, {o, o}, {kBowl}), Error);
   EXPECT_EQ(Policy::infer_rows({&a}, {o}, {kBowl}).size(), 1u);
 }
+
+// keep_rows: rows of a lockstep batch whose episodes ended stop being computed, and the kept rows compute what they
+// would have computed in the whole batch (noise, memory, context frames), observe-only steps and replans alike.
+TEST(PolicyRows, KeptRowsComputeWhatTheWholeBatchComputes) {
+  for (const std::string backbone : {"unet", "dit"})
+    for (const std::string variant : {"full", "none"})
+      for (const bool shuffled : {false, true}) {
+        if (shuffled && variant == "none") continue;
+        SCOPED_TRACE(backbone + "/" + variant + (shuffled ? "/shuffled" : ""));
+        core::Config cfg = tiny_config(backbone, variant);
+        if (shuffled) cfg.set("recap.shuffle_history=true", /*allow_new=*/true);
+        Policy whole = Policy::from_config(cfg, {kBowl});
+        {
+          torch::NoGradGuard no_grad;
+          torch::manual_seed(2);
+          for (auto& w : whole.model()->parameters()) w.add_(torch::randn_like(w) * 0.05);
+        }
+        Policy part(whole.config(), whole.model(), whole.processor());
+        const int64_t B = 4;
+        whole.reset(B);
+        part.reset(B);
+        const auto frames = [](int64_t t, const std::vector<int64_t>& rows) {
+          std::vector<PolicyObservation> o;
+          for (int64_t r : rows) o.push_back(env_observation(t, r));
+          return o;
+        };
+        const std::vector<int64_t> all{0, 1, 2, 3};
+        const std::vector<std::string> instr(B, kBowl);
+        // Step 0 plans for every row; row 1 ends; steps 1-2 observe; row 3 ends; step 3 plans for rows 0 and 2.
+        whole.infer_batch(frames(0, all), instr);
+        part.infer_batch(frames(0, all), instr);
+        part.keep_rows({0, 2, 3});
+        EXPECT_EQ(part.batch_size(), 3);
+        for (int64_t t = 1; t <= 2; ++t) {
+          whole.observe_batch(frames(t, all), instr);
+          part.observe_batch(frames(t, {0, 2, 3}), {kBowl, kBowl, kBowl});
+        }
+        part.keep_rows({0, 2});
+        const BatchPolicyOutput want = whole.infer_batch(frames(3, all), instr);
+        const BatchPolicyOutput got = part.infer_batch(frames(3, {0, 2}), {kBowl, kBowl});
+        ASSERT_EQ(got.actions.size(0), 2);
+        for (int64_t i = 0; i < 2; ++i) {
+          const int64_t row = i == 0 ? 0 : 2;
+          EXPECT_TRUE(test::all_close(got.actions[i], want.actions[row], 1e-5)) << "row " << row;
+          EXPECT_NEAR(got.completion[i].item<double>(), want.completion[row].item<double>(), 1e-6) << "row " << row;
+        }
+        EXPECT_EQ(part.steps_seen(), whole.steps_seen());
+      }
+}
+
+TEST(PolicyRows, KeepRowsRefusesRowsThatAreNotStillComputed) {
+  Policy p = Policy::from_config(tiny_config("unet", "full"), {kBowl});
+  EXPECT_THROW(p.keep_rows({0}), Error);  // before reset()
+  p.reset(3);
+  EXPECT_EQ(p.kept_rows(), (std::vector<int64_t>{0, 1, 2}));
+  EXPECT_THROW(p.keep_rows({}), Error);
+  EXPECT_THROW(p.keep_rows({2, 1}), Error);
+  EXPECT_THROW(p.keep_rows({0, 3}), Error);
+  p.keep_rows({0, 2});
+  EXPECT_THROW(p.keep_rows({1}), Error);  // row 1 was dropped
+  EXPECT_THROW(p.infer_batch({env_observation(0, 0)}, {kBowl}), Error);  // two rows are computed
+  p.reset(2);
+  EXPECT_EQ(p.kept_rows(), (std::vector<int64_t>{0, 1}));
+}

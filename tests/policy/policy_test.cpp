@@ -105,6 +105,42 @@ TEST(Policy, ChunkerHandsOutTheChunkInOrder) {
   }
 }
 
+// A stopped environment costs no more compute: after end() (or a gate stop) the policy plans for the running
+// environments only, and they get the actions they get when every environment is still computed.
+TEST(Policy, ChunkerStopsComputingEndedEnvironments) {
+  Policy p = Policy::from_config(tiny_config(), {kBowl});
+  force_gate(p, -50.0);
+  const std::vector<std::string> instr(3, kBowl);
+  const auto frames = [](int64_t t) {
+    return std::vector<PolicyObservation>{observation(t, 0), observation(t, 1), observation(t, 2)};
+  };
+  std::vector<at::Tensor> want;
+  {
+    ActionChunker ref(p, 3, 12, 4);
+    ref.compute_stopped(true);
+    ref.reset();
+    for (int64_t t = 0; t < 12; ++t) {
+      if (t == 3) ref.end(1);
+      want.push_back(ref.step(frames(t), instr).actions);
+      EXPECT_EQ(p.batch_size(), 3);
+    }
+  }
+  ActionChunker chunker(p, 3, 12, 4);
+  for (int64_t t = 0; t < 12; ++t) {
+    if (t == 3) chunker.end(1);
+    const ChunkStep s = chunker.step(frames(t), instr);
+    EXPECT_EQ(p.batch_size(), t < 3 ? 3 : 2) << "step " << t;
+    for (int64_t b : {0, 2}) EXPECT_TRUE(test::all_close(s.actions[b], want[t][b], 1e-5)) << "step " << t << " env " << b;
+    EXPECT_EQ(s.reason[1], t < 3 ? StopReason::kRunning : StopReason::kEnded);
+  }
+  EXPECT_TRUE(chunker.all_done());
+  EXPECT_EQ(to_string(StopReason::kEnded), "ended");
+  EXPECT_THROW(chunker.step(frames(12), instr), Error);
+  chunker.reset();
+  EXPECT_EQ(p.batch_size(), 3);
+  EXPECT_THROW(chunker.step({observation(0, 0)}, {kBowl}), Error);  // one observation per environment
+}
+
 TEST(Policy, BatchedEnvironmentsKeepTheirMemoriesApart) {
   Policy p = Policy::from_config(tiny_config(), {kBowl, "swap the 2 bowls on their plates using the empty plate"});
   const std::vector<std::string> instr{kBowl, "swap the 2 bowls on their plates using the empty plate"};

@@ -20,7 +20,7 @@ struct EvalArgs {
   std::string checkpoint, out = "runs/eval", variant, backbone;
   std::vector<std::string> tasks, overrides;
   int64_t episodes = 20, num_envs = 10, videos = 2, seed_base = 1000000;
-  bool oracle_stop = false, shuffled_memory = false;
+  bool oracle_stop = false, shuffled_memory = false, compute_ended = false;
 };
 
 void run_eval(const EvalArgs& a) {
@@ -42,6 +42,7 @@ void run_eval(const EvalArgs& a) {
     ro.seed_base = a.seed_base;
     ro.oracle_stop = a.oracle_stop;
     ro.num_envs = a.num_envs;
+    ro.compute_ended = a.compute_ended;
     ro.variant = variant;
     ro.backbone = backbone;
     ro.video_dir = a.out + "/videos";
@@ -81,6 +82,9 @@ void add_eval_command(CLI::App& app) {
                 "(the base skill, without the stopping decision)");
   cmd->add_flag("--shuffled-memory", a->shuffled_memory,
                 "shuffled-memory control: permute the history before compression (memory checkpoints only)");
+  cmd->add_flag("--compute-ended", a->compute_ended,
+                "reference path: keep computing the policy for ended episodes in lockstep with the running ones "
+                "(slower, same results; bench/README.md compares the two)");
   cmd->add_option("--num-envs", a->num_envs, "environments stepped in lockstep")
       ->capture_default_str()
       ->check(positive_number());

@@ -47,6 +47,9 @@ struct RolloutOptions {
   /// Write the agent-view video (MP4) of the first `videos` episodes here ("" = none).
   std::string video_dir;
   int64_t videos = 2;
+  /// Reference path (tests): keep computing the policy for episodes that have ended, in lockstep with the running
+  /// ones, as the batches did before ended episodes stopped costing compute (policy::ActionChunker).
+  bool compute_ended = false;
 };
 
 /// The policy's view of a simulator observation: agentview [H, W, 3] uint8 and proprio

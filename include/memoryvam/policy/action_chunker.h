@@ -10,8 +10,10 @@
 //   }
 //
 // Between replans each frame is still appended to the memory (Policy::observe_batch), so G sees every step.
-// q is computed when replanning (it needs the backbone's features); an environment that has stopped keeps
-// being fed (lockstep) but its actions should be ignored.
+// q is computed when replanning (it needs the backbone's features). An environment whose episode has stopped (the
+// gate, t_max, or end() when the environment itself ended it) costs no more compute: step() still takes every
+// environment's observation but plans for the running ones only (Policy::keep_rows), and a stopped environment's
+// rows of the outputs keep their last values. compute_stopped(true) is the reference path that keeps feeding them.
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -22,7 +24,8 @@
 
 namespace mvam::policy {
 
-enum class StopReason { kRunning, kGate, kMaxSteps };
+/// kEnded: the environment ended the episode itself (ActionChunker::end), e.g. on failure.
+enum class StopReason { kRunning, kGate, kMaxSteps, kEnded };
 std::string to_string(StopReason reason);
 
 struct ChunkStep {
@@ -34,7 +37,8 @@ struct ChunkStep {
   std::vector<StopReason> reason;
   /// Whether this step ran the full policy (a new chunk) or only observed.
   bool replanned = false;
-  /// The Cue Gate's inputs of the replan (defined only when replanned and the variant has memory).
+  /// The Cue Gate's inputs of the replan (defined only when replanned and the variant has memory), [B, ...] with
+  /// zeros in the rows of environments that had already stopped.
   GateInputs gate_inputs;
   StageTiming timing;
 };
@@ -52,6 +56,10 @@ class ActionChunker {
   /// chunk[t − t_plan] of its latest chunk.
   ChunkStep step(const std::vector<PolicyObservation>& observations, const std::vector<std::string>& instructions);
 
+  /// The environment ended this episode itself: the policy stops computing for it from the next step on.
+  void end(int64_t env);
+  /// Reference path (tests): keep computing stopped environments in lockstep, as if they were still running.
+  void compute_stopped(bool on) { compute_stopped_ = on; }
   bool done(int64_t env) const { return reasons_.at(env) != StopReason::kRunning; }
   bool all_done() const;
   StopReason reason(int64_t env) const { return reasons_.at(env); }
@@ -63,7 +71,7 @@ class ActionChunker {
  private:
   Policy& policy_;
   int64_t num_envs_, max_steps_, replan_every_;
-  bool gate_stops_ = true;
+  bool gate_stops_ = true, compute_stopped_ = false;
   int64_t t_ = 0, since_plan_ = 0;
   at::Tensor chunk_;       // [B, H_a, 7]
   at::Tensor completion_;  // [B]

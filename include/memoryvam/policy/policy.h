@@ -107,6 +107,14 @@ class Policy {
 
   /// Starts new episodes for `batch` environments: clears the streaming memory and the call counter.
   void reset(int64_t batch = 1);
+  /// Stops computing for the environments whose episodes have ended: later calls take observations (and return
+  /// outputs) for `rows` only, in this order, where `rows` lists indices among the reset(batch) environments
+  /// (strictly increasing, a subset of the rows still kept). Each kept row computes what it would have computed in
+  /// the whole batch: its noise draws are its rows of the whole batch's draws, and the streaming memory keeps the
+  /// whole batch's shape (the ended rows' slots get zeros), so the shuffled-memory control permutes as before.
+  void keep_rows(const std::vector<int64_t>& rows);
+  /// The reset(batch) indices of the rows still computed (0 .. batch − 1 after reset()).
+  const std::vector<int64_t>& kept_rows() const { return rows_; }
   /// One environment (requires reset(1)).
   PolicyOutput infer(const PolicyObservation& observation, const std::string& instruction);
   /// B environments in lockstep (requires reset(B)); observations[b] and instructions[b] belong to env b.
@@ -126,6 +134,7 @@ class Policy {
   StageTiming observe_batch(const std::vector<PolicyObservation>& observations,
                             const std::vector<std::string>& instructions);
 
+  /// Rows computed per call: reset()'s batch, fewer after keep_rows().
   int64_t batch_size() const { return batch_; }
   int64_t horizon() const;
   /// Control steps observed since reset().
@@ -155,6 +164,8 @@ class Policy {
   backbone::TextEncoding encode_text(const std::vector<std::string>& instructions);
   Prepared prepare(const std::vector<PolicyObservation>& observations, const std::vector<std::string>& instructions,
                    StageTiming& timing);
+  /// The kept rows of a tensor over reset()'s rows [episodes_, ...] → [batch_, ...].
+  at::Tensor kept(const at::Tensor& whole) const;
   /// Gives the recent frames at these indices their autoencoder latents (one batch for those without).
   void encode_context_latents(const std::vector<int64_t>& frames);
 
@@ -163,7 +174,9 @@ class Policy {
   PolicyProcessor processor_;
   std::unique_ptr<PolicyEpisodeState> state_;
   std::map<std::string, backbone::TextEncoding> text_cache_;
-  int64_t batch_ = 0;
+  int64_t batch_ = 0;     // rows computed per call (rows_.size())
+  int64_t episodes_ = 0;  // the batch of reset(): the streaming memory's rows and the noise draws' rows
+  std::vector<int64_t> rows_;
   int64_t calls_ = 0;
   std::string config_toml_;
 };
