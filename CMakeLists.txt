@@ -55,8 +55,22 @@ else()
   message(STATUS "memoryvam: no gloo headers; multi-process CPU training is disabled")
 endif()
 option(MVAM_WITH_NCCL "Build the NCCL process group (needs a CUDA libtorch built with NCCL)" OFF)
+set(MVAM_NCCL_ROOT "" CACHE PATH "folder with include/nccl.h and lib/libnccl.so* (PyTorch's pip wheels: nvidia.nccl)")
 if(MVAM_WITH_NCCL)
+  # ProcessGroupNCCL.hpp includes <nccl.h> and calls NCCL from inline code, and PyTorch's pip wheels keep both in
+  # the nvidia-nccl package (site-packages/nvidia/nccl), not under torch/include.
+  find_path(MVAM_NCCL_INCLUDE_DIR nccl.h HINTS ${MVAM_NCCL_ROOT}/include $ENV{NCCL_ROOT}/include
+            PATHS /usr/local/cuda/include)
+  find_library(MVAM_NCCL_LIBRARY NAMES nccl libnccl.so.2 HINTS ${MVAM_NCCL_ROOT}/lib $ENV{NCCL_ROOT}/lib
+               PATHS /usr/local/cuda/lib64)
+  if(NOT MVAM_NCCL_INCLUDE_DIR OR NOT MVAM_NCCL_LIBRARY)
+    message(FATAL_ERROR "MVAM_WITH_NCCL=ON but nccl.h or libnccl was not found: set -DMVAM_NCCL_ROOT to the folder "
+                        "holding include/nccl.h and lib/libnccl.so* (with PyTorch's pip wheels: python3 -c "
+                        "'import nvidia.nccl; print(list(nvidia.nccl.__path__)[0])'), or build with -DMVAM_WITH_NCCL=OFF")
+  endif()
   target_compile_definitions(mvam_dist PRIVATE USE_C10D_NCCL)
+  target_include_directories(mvam_dist SYSTEM PRIVATE ${MVAM_NCCL_INCLUDE_DIR})
+  target_link_libraries(mvam_dist PRIVATE ${MVAM_NCCL_LIBRARY})
 endif()
 # metrics: pure functions over tensors and episode records (SSIM/PSNR, LPIPS, FVD, stop ratio, completion timing),
 # on core alone, so a user computes them on their own videos without the simulator or the policy.

@@ -49,12 +49,19 @@ torch.compiled_with_cxx11_abi(), "gpus", torch.cuda.device_count())'
   # NCCL's process group where this PyTorch has CUDA and NCCL (a dry run on a CPU-only machine has neither).
   local nccl; nccl=$("$py" -c 'import torch, torch.distributed as d
 print("ON" if torch.cuda.is_available() and d.is_available() and d.is_nccl_available() else "OFF")')
+  # Its header and library: pip wheels ship them as the nvidia-nccl package; without either, build without NCCL.
+  local nccl_root; nccl_root=$("$py" -c 'import nvidia.nccl; print(list(nvidia.nccl.__path__)[0])' 2>/dev/null || true)
+  if [ "$nccl" = ON ] && [ ! -f "$nccl_root/include/nccl.h" ] && [ ! -f /usr/include/nccl.h ] &&
+     [ ! -f /usr/local/cuda/include/nccl.h ]; then
+    echo "nccl: PyTorch has NCCL but nccl.h was not found (no nvidia.nccl package); building without NCCL"; nccl=OFF
+  fi
+  echo "nccl: $nccl${nccl_root:+ ($nccl_root)}"
 
   echo "== configure and build (libtorch-only, against $prefix)"
   local t0=$SECONDS
   cmake -S . -B "$BUILD" "${gen[@]}" -DCMAKE_BUILD_TYPE=Release -DCMAKE_PREFIX_PATH="$prefix" \
       -DMVAM_WITH_SIM=OFF -DMVAM_WITH_SERVER=OFF -DMVAM_BUILD_BENCH=OFF -DMVAM_USE_CCACHE=OFF \
-      -DMVAM_WITH_NCCL="$nccl" -DMVAM_DEPS_KIT="$PWD/$KIT"
+      -DMVAM_WITH_NCCL="$nccl" -DMVAM_NCCL_ROOT="$nccl_root" -DMVAM_DEPS_KIT="$PWD/$KIT"
   local tests=(mvam_test_core mvam_test_nn mvam_test_memory mvam_test_diffusion mvam_test_backbone
                mvam_test_policy mvam_test_train mvam_test_dist)
   cmake --build "$BUILD" -j "$(nproc)" --target memoryvam_cli "${tests[@]}"
