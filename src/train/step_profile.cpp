@@ -25,15 +25,25 @@ double ms_between(Clock::time_point a, Clock::time_point b) {
 
 // Scope time of the current step, filled by the RecordFunction callbacks on this thread.
 thread_local std::map<std::string, double>* t_scopes = nullptr;
+// The GPU the step runs on, if any: each scope boundary waits for its kernels, so a scope times its work rather
+// than its launches (a profiling run may serialise the GPU; a training run has no callbacks).
+thread_local const c10::Device* t_gpu = nullptr;
 
 struct ScopeStart : at::ObserverContext {
-  Clock::time_point t0 = Clock::now();
+  Clock::time_point t0;
 };
 
-std::unique_ptr<at::ObserverContext> on_start(const at::RecordFunction&) { return std::make_unique<ScopeStart>(); }
+std::unique_ptr<at::ObserverContext> on_start(const at::RecordFunction&) {
+  if (t_gpu) core::synchronize(*t_gpu);
+  auto ctx = std::make_unique<ScopeStart>();
+  ctx->t0 = Clock::now();
+  return ctx;
+}
 
 void on_end(const at::RecordFunction& fn, at::ObserverContext* ctx) {
-  if (t_scopes && ctx) (*t_scopes)[fn.name()] += ms_between(static_cast<ScopeStart*>(ctx)->t0, Clock::now());
+  if (!t_scopes || !ctx) return;
+  if (t_gpu) core::synchronize(*t_gpu);
+  (*t_scopes)[fn.name()] += ms_between(static_cast<ScopeStart*>(ctx)->t0, Clock::now());
 }
 
 double median(std::vector<double> v) {
@@ -50,7 +60,8 @@ StepProfile profile_steps(TrainTask& task, GroupedOptimizer& optimizer, int64_t 
   StepProfile p;
   p.steps = steps;
   // FLOPs of one forward, counted before the timed steps (the profiler would distort them).
-  p.forward_gflop = count_flops([&] { task.compute_loss(0); }) / 1e9;
+  c10::Device device(c10::kCPU);
+  p.forward_gflop = count_flops([&] { device = task.compute_loss(0).loss.device(); }) / 1e9;
 
   std::vector<double> forward, backward, opt, total;
   std::map<std::string, std::vector<double>> components;
@@ -60,15 +71,15 @@ StepProfile profile_steps(TrainTask& task, GroupedOptimizer& optimizer, int64_t 
     for (int64_t s = 0; s < warmup + steps; ++s) {
       std::map<std::string, double> scopes;
       t_scopes = &scopes;
+      t_gpu = device.is_cuda() ? &device : nullptr;
       const auto t0 = Clock::now();
       optimizer.zero_grad();
       const StepOutput out = task.compute_loss(s);
-      // On a GPU each phase's kernels finish before its clock is read (the component scopes inside the forward
-      // are not synchronised: there they time the launches).
-      const c10::Device device = out.loss.device();
+      // On a GPU each phase's kernels finish before its clock is read.
       core::synchronize(device);
       const auto t1 = Clock::now();
       t_scopes = nullptr;
+      t_gpu = nullptr;
       out.loss.backward();
       core::synchronize(device);
       const auto t2 = Clock::now();
@@ -91,6 +102,7 @@ StepProfile profile_steps(TrainTask& task, GroupedOptimizer& optimizer, int64_t 
     }
   } catch (...) {
     t_scopes = nullptr;
+    t_gpu = nullptr;
     at::removeCallback(handle);
     throw;
   }

@@ -2,7 +2,8 @@
 // Where a training step's time goes (`memoryvam bench train`): a TrainTask's steps timed in three parts — the loss
 // (forward, with its data batch), backward, and the optimizer step — and the forward split by the component scopes
 // the stage losses open (kScope*, libtorch RecordFunction user scopes: free when nothing listens). Medians over
-// the timed steps, after warm-up steps whose one-time allocations would distort them.
+// the timed steps, after warm-up steps whose one-time allocations would distort them. On a GPU every clock read,
+// the scope boundaries included, first waits for the device, so the parts time their kernels, not their launches.
 //
 //   mvam::train::GroupedOptimizer opt(task.param_groups(), mvam::train::OptimizerOptions::from(cfg, "stage1"));
 //   mvam::train::StepProfile p = mvam::train::profile_steps(task, opt, /*steps=*/5);
