@@ -17,7 +17,8 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev
   # policy server (Boost.Beast / Asio, msgpack codec) and its Python client and tests (websockets 10.x asyncio API)
   libboost-dev libmsgpack-cxx-dev python3-websockets python3-msgpack
-  # fuzzing the server's decoders and the file readers (scripts/fuzz_serve_wire.sh, scripts/fuzz_readers.sh)
+  # the release preset's compiler (clang 14 builds this tree several times faster than GCC here, bench/README.md),
+  # also the fuzzers' (scripts/fuzz_serve_wire.sh, scripts/fuzz_readers.sh)
   clang-14 libfuzzer-14-dev
   # reference scripts (Debian's /usr/bin/python3; regex + PIL for the CLIP golden, scripts/golden/clip_golden.py)
   python3 python3-numpy python3-h5py python3-torch python3-regex python3-pil
