@@ -1,5 +1,6 @@
 #pragma once
-// Shared test helpers: tolerance comparisons that print the max difference, temporary folders.
+// Shared test helpers: tolerance comparisons that print the max difference, the tiny preset as the policy tests
+// configure it, the instruction they condition on, temporary folders.
 #include <gtest/gtest.h>
 
 #include <filesystem>
