@@ -13,6 +13,7 @@
 
 #include "memoryvam/collect/demonstrations.h"
 #include "memoryvam/core/atomic_file.h"
+#include "memoryvam/core/child_processes.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/interrupt.h"
 #include "memoryvam/core/seed.h"
@@ -60,9 +61,10 @@ void require_in(const std::vector<std::string>& values, const std::vector<std::s
 }
 
 // Phase bookkeeping in <report>/phases.json: finished phases are skipped on a rerun.
+// Phases of a lane are recorded with its name, and their skips are quiet: every lane passes the shared phases.
 class Phases {
  public:
-  explicit Phases(std::string dir) : dir_(std::move(dir)) {}
+  Phases(std::string dir, std::string lane) : dir_(std::move(dir)), lane_(std::move(lane)) {}
   bool done(const std::string& name) const {
     for (const auto& p : read_phases(dir_))
       if (p.name == name && p.status == "done") return true;
@@ -70,30 +72,31 @@ class Phases {
   }
   void run(const std::string& name, const std::function<void()>& body, const std::string& note = "") {
     if (done(name)) {
-      spdlog::info("phase {}: done in an earlier run, skipped", name);
+      spdlog::log(lane_.empty() ? spdlog::level::info : spdlog::level::debug, "phase {}: done in an earlier run, skipped",
+                  name);
       return;
     }
     spdlog::info("phase {}: starting", name);
-    record_phase(dir_, {name, 0.0, "running", note});
+    record_phase(dir_, {name, 0.0, "running", note, lane_});
     const auto t0 = Clock::now();
     auto seconds = [&] { return std::chrono::duration<double>(Clock::now() - t0).count(); };
     try {
       body();
     } catch (const core::Interrupted&) {
       // SIGINT / SIGTERM: the phase kept what it finished (a trainer its last step); a rerun resumes it.
-      record_phase(dir_, {name, seconds(), "interrupted", note});
+      record_phase(dir_, {name, seconds(), "interrupted", note, lane_});
       throw;
     } catch (...) {
-      record_phase(dir_, {name, seconds(), "failed", note});
+      record_phase(dir_, {name, seconds(), "failed", note, lane_});
       throw;
     }
     const double wall = seconds();
-    record_phase(dir_, {name, wall, "done", note});
+    record_phase(dir_, {name, wall, "done", note, lane_});
     spdlog::info("phase {}: done in {}", name, format_duration(wall));
   }
 
  private:
-  std::string dir_;
+  std::string dir_, lane_;
 };
 
 // The config one (backbone, variant) is trained and evaluated with.
@@ -206,7 +209,7 @@ void replay_setting_gate(const std::string& out, const std::vector<std::string>&
 struct PipelineRun {
   PipelineRun(const core::Config& base, const PipelinePlan& p)
       : plan(p), cfg(with_overrides(base, p)), out(p.out_dir), report_dir(p.out_dir + "/report"),
-        phases(report_dir), eval_opts(prepare(*this)), ctx{plan, eval_opts, membench_stop_ratio(eval_opts), {}, out},
+        phases(report_dir, p.lane), eval_opts(prepare(*this)), ctx{plan, eval_opts, membench_stop_ratio(eval_opts), {}, out},
         ae_path(out + "/autoencoder/autoencoder.safetensors") {
     ctx.win = metrics::stop_windows(ctx.stop);
     settings = plan.variants;
@@ -242,6 +245,8 @@ struct PipelineRun {
     if (!shared_data) shared_data = train::load_training_data(cfg, files, ae_path, /*embeddings=*/true);
     return *shared_data;
   }
+  /// Frees the training data (a parent of lanes holds none while they run).
+  void release_training_data() { shared_data.reset(); }
 
  private:
   std::optional<train::TrainingData> shared_data;
@@ -314,7 +319,14 @@ void embeddings_phase(PipelineRun& run) {
     run.phases.run("embed/" + run.plan.tasks[i], [&] { train::embed_dataset(run.cfg, run.files[i]); });
 }
 
-// 4. Stage 1 of one backbone: memoryless warm start, then memory (only the memoryless phase when no variant reads
+// 4. The training data's latents through the frozen autoencoder, cached next to each dataset file (the first load
+// builds the caches; lanes then read them).
+void latents_phase(PipelineRun& run) {
+  if (run.plan.backbones.empty()) return;
+  run.phases.run("latents", [&] { run.training_data(); });
+}
+
+// 5. Stage 1 of one backbone: memoryless warm start, then memory (only the memoryless phase when no variant reads
 // the memory).
 void stage1_phase(PipelineRun& run, const std::string& b) {
   run.phases.run("stage1/" + b, [&] {
@@ -362,7 +374,7 @@ void stage1_extra_phases(PipelineRun& run, const std::string& b) {
     });
 }
 
-// 5. Stage 2 of one backbone, per setting (the shuffled control evaluates the full model's weights); each setting's
+// 6. Stage 2 of one backbone, per setting (the shuffled control evaluates the full model's weights); each setting's
 // resolved config goes into the report.
 void stage2_phase(PipelineRun& run, const std::string& b) {
   for (const auto& v : run.settings) {
@@ -382,17 +394,55 @@ void stage2_phase(PipelineRun& run, const std::string& b) {
   }
 }
 
-// 6. Closed-loop evaluation of one backbone's settings.
+// 7. Closed-loop evaluation of one backbone's settings.
 void evaluate_phase(PipelineRun& run, const std::string& b) {
   for (const auto& v : run.settings)
     run.phases.run(fmt::format("eval/{}/{}", b, v), [&] { evaluate_setting(run.ctx, b, v); });
 }
 
-// 7. The Cue Gate replayed on the held-out demonstrations (when there are any).
+// 8. The Cue Gate replayed on the held-out demonstrations (when there are any).
 void gate_replay_phase(PipelineRun& run, const std::string& b) {
   if (run.heldout.empty()) return;
   for (const auto& v : gate_replay_settings(run.settings))
     run.phases.run(fmt::format("gate/{}/{}", b, v), [&] { replay_setting_gate(run.out, run.heldout, b, v); });
+}
+
+// Everything of one backbone, after the shared phases: Stage 1 and its extras, held-out video, Stage 2, evaluation
+// and the gate replay.
+void backbone_phases(PipelineRun& run, const std::string& b) {
+  stage1_phase(run, b);
+  video_prediction_phase(run, b);
+  stage1_extra_phases(run, b);
+  stage2_phase(run, b);
+  evaluate_phase(run, b);
+  gate_replay_phase(run, b);
+}
+
+// Every backbone at once, each in a lane (pipeline.h); returns when all have finished. A lane that fails leaves the
+// others running: their phases are done when the run is resumed.
+void run_lanes(PipelineRun& run) {
+  std::vector<core::ChildCommand> lanes;
+  for (const auto& b : run.plan.backbones) {
+    core::ChildCommand c;
+    c.argv = run.plan.lane_command;
+    c.argv.insert(c.argv.end(), {"--lane", b});
+    c.env = {{"OMP_NUM_THREADS", "1", false}, {"OPENBLAS_NUM_THREADS", "1", false}};
+    c.label = b;
+    c.prefix_output = true;
+    lanes.push_back(std::move(c));
+  }
+  run.release_training_data();
+  spdlog::info("lanes: {} side by side, one process with one compute thread each (their lines start with [name])",
+               fmt::join(run.plan.backbones, ", "));
+  const core::ChildrenResult r = core::run_children(lanes, {/*stop_others_on_failure=*/false, 0.0});
+  if (core::stop_signal() != 0) throw core::Interrupted(core::stop_signal());
+  std::vector<std::string> failed;
+  for (size_t i = 0; i < lanes.size(); ++i)
+    if (r.codes[i] != 0) failed.push_back(fmt::format("{} (exit {})", lanes[i].label, r.codes[i]));
+  if (!failed.empty())
+    throw Error(fmt::format("{}: lane {} failed (its lines above start with its name); the other lanes' phases are "
+                            "kept: rerun to resume",
+                            run.plan.name, fmt::join(failed, ", ")));
 }
 
 }  // namespace
@@ -414,6 +464,7 @@ PipelinePlan PipelinePlan::from(const core::Config& cfg, const std::string& sect
   p.shuffled_control = cfg.get_or<bool>(s + "shuffled_control", false);
   p.heldout_demos = cfg.get_or<int64_t>(s + "heldout_demos", 0);
   p.equal_compute = cfg.get_or<bool>(s + "equal_compute", false);
+  p.side_by_side = cfg.get_or<bool>(s + "side_by_side", false);
   p.overrides = get_list<std::string>(cfg, s + "overrides", {});
   // Validate the names up front so a typo fails before hours of training.
   for (const auto& t : p.tasks) sim::find_task(t);
@@ -431,22 +482,28 @@ PipelinePlan PipelinePlan::from(const core::Config& cfg, const std::string& sect
 
 PipelineResult run_pipeline(const core::Config& base_cfg, const PipelinePlan& plan) {
   const auto t_start = Clock::now();
+  if (!plan.lane.empty() && std::find(plan.backbones.begin(), plan.backbones.end(), plan.lane) == plan.backbones.end())
+    throw Error(fmt::format("{}: lane '{}' is not one of the plan's backbones ({})", plan.name, plan.lane,
+                            fmt::join(plan.backbones, ", ")));
   PipelineRun run(base_cfg, plan);
   collect_phase(run);
   autoencoder_phase(run);
   embeddings_phase(run);
-  // Each backbone is trained, evaluated and reported before the next one starts, so a long run has a readable
-  // report for each finished backbone.
   ReportOutput report;
-  for (const auto& b : plan.backbones) {
-    stage1_phase(run, b);
-    video_prediction_phase(run, b);
-    stage1_extra_phases(run, b);
-    stage2_phase(run, b);
-    evaluate_phase(run, b);
-    gate_replay_phase(run, b);
-    // 8. The report of everything so far.
+  if (!plan.lane.empty()) {
+    backbone_phases(run, plan.lane);  // a lane: its parent writes the report
+  } else if (plan.side_by_side && plan.backbones.size() > 1 && !plan.lane_command.empty()) {
+    latents_phase(run);
+    run_lanes(run);
     report = write_pipeline_report(base_cfg, run.cfg, run.ctx, run.settings);
+  } else {
+    latents_phase(run);
+    // Each backbone is trained, evaluated and reported before the next one starts, so a long run has a readable
+    // report for each finished backbone.
+    for (const auto& b : plan.backbones) {
+      backbone_phases(run, b);
+      report = write_pipeline_report(base_cfg, run.cfg, run.ctx, run.settings);
+    }
   }
 
   PipelineResult r;

@@ -1,9 +1,14 @@
 #include "memoryvam/eval/report.h"
 
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <map>
 #include <nlohmann/json.hpp>
 
 #include "memoryvam/core/atomic_file.h"
@@ -40,6 +45,25 @@ nlohmann::json parse_json_file(const std::string& path) {
   }
 }
 
+// An exclusive flock held for its lifetime: phases.json is read, changed and rewritten by each process of a lane.
+class PhasesLock {
+ public:
+  explicit PhasesLock(const std::string& path) : fd_(::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644)) {
+    if (fd_ < 0) throw Error(path + ": cannot open the phase record's lock file (is the report folder writable?)");
+    while (::flock(fd_, LOCK_EX) != 0)
+      if (errno != EINTR) {
+        ::close(fd_);
+        throw Error(path + ": cannot lock the phase record");
+      }
+  }
+  ~PhasesLock() { ::close(fd_); }  // closing releases the lock
+  PhasesLock(const PhasesLock&) = delete;
+  PhasesLock& operator=(const PhasesLock&) = delete;
+
+ private:
+  int fd_;
+};
+
 // Files with one extension in a subfolder, sorted by name.
 std::vector<fs::path> files_in(const fs::path& dir, const std::string& ext) {
   std::vector<fs::path> out;
@@ -65,6 +89,7 @@ std::vector<PhaseTiming> read_phases(const std::string& dir) {
       t.wall_s = p.at("wall_s").get<double>();
       t.status = p.value("status", std::string("done"));
       t.note = p.value("note", std::string());
+      t.lane = p.value("lane", std::string());
       out.push_back(std::move(t));
     }
   } catch (const nlohmann::json::exception& e) {
@@ -75,6 +100,7 @@ std::vector<PhaseTiming> read_phases(const std::string& dir) {
 
 void record_phase(const std::string& dir, const PhaseTiming& phase) {
   if (phase.name.empty()) throw Error("record_phase: empty phase name");
+  const PhasesLock lock(dir + "/phases.json.lock");
   auto phases = read_phases(dir);
   auto it = std::find_if(phases.begin(), phases.end(), [&](const PhaseTiming& p) { return p.name == phase.name; });
   if (it == phases.end()) phases.push_back(phase);
@@ -86,6 +112,7 @@ void record_phase(const std::string& dir, const PhaseTiming& phase) {
     j["wall_s"] = p.wall_s;
     j["status"] = p.status;
     if (!p.note.empty()) j["note"] = p.note;
+    if (!p.lane.empty()) j["lane"] = p.lane;
     arr.push_back(j);
   }
   core::write_file_atomic(dir + "/phases.json", arr.dump(2) + "\n");
@@ -117,15 +144,30 @@ std::string render_report(const std::string& dir) {
   if (!phases.empty()) {
     Table t;
     t.title = "Wall time by phase";
+    // A lane column only when lanes ran (phases of one lane ran one after another, beside the other lanes').
+    const bool any_lane = std::any_of(phases.begin(), phases.end(), [](const PhaseTiming& p) { return !p.lane.empty(); });
+    auto row = [&](const std::string& name, const std::string& lane, const std::string& status, double s,
+                   const std::string& note) {
+      std::vector<Cell> r = {Cell::text(name), Cell::text(status), Cell::text(format_duration(s)), Cell::number(s, 1),
+                             Cell::text(note)};
+      if (any_lane) r.insert(r.begin() + 1, Cell::text(lane));
+      t.rows.push_back(std::move(r));
+    };
     t.columns = {"phase", "status", "wall time", "seconds", "note"};
-    double total = 0;
+    if (any_lane) t.columns.insert(t.columns.begin() + 1, "lane");
+    double total = 0, alone = 0;
+    std::map<std::string, double> lanes;
     for (const auto& p : phases) {
-      t.rows.push_back({Cell::text(p.name), Cell::text(p.status), Cell::text(format_duration(p.wall_s)),
-                        Cell::number(p.wall_s, 1), Cell::text(p.note)});
+      row(p.name, p.lane, p.status, p.wall_s, p.note);
       total += p.wall_s;
+      (p.lane.empty() ? alone : lanes[p.lane]) += p.wall_s;
     }
-    t.rows.push_back({Cell::text("**total**"), Cell::text(""), Cell::text(format_duration(total)),
-                      Cell::number(total, 1), Cell::text("")});
+    row("**total**", "", "", total, "");
+    if (any_lane) {
+      double longest = 0;
+      for (const auto& [lane, s] : lanes) longest = std::max(longest, s);
+      row("**wall time, lanes side by side**", "", "", alone + longest, "the phases outside lanes + the longest lane");
+    }
     md += "## Phases\n\n" + to_markdown(t) + "\n";
   }
 

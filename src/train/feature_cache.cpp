@@ -40,6 +40,10 @@ backbone::BackboneFeatures window_features(policy::PolicyModelImpl& model, const
                                              window_feature_noise(*model.backbone, windows, seed).to(device));
 }
 
+bool feature_cache_pays(int64_t draws, int64_t windows, double min_draws) {
+  return static_cast<double>(draws) >= min_draws * static_cast<double>(windows);
+}
+
 std::optional<FeatureCache> FeatureCache::build(policy::PolicyModelImpl& model, const TrainingData& data,
                                                 const data::WindowSampler& sampler,
                                                 const backbone::TextEncoding& text, uint64_t seed,

@@ -33,6 +33,7 @@ Stage2Options Stage2Options::from(const core::Config& cfg) {
   o.noise_samples = cfg.get_or<int64_t>("stage2.noise_samples", o.noise_samples);
   o.cache_features = cfg.get_or<bool>("stage2.cache_features", o.cache_features);
   o.feature_cache_gb = cfg.get_or<double>("stage2.feature_cache_gb", o.feature_cache_gb);
+  o.cache_min_draws = cfg.get_or<double>("stage2.cache_min_draws", o.cache_min_draws);
   o.optimizer = OptimizerOptions::from(cfg, "stage2");
   o.validate();
   return o;
@@ -44,6 +45,7 @@ void Stage2Options::validate() const {
   if (frame_stride < 1) throw Error("policy.frame_stride must be >= 1");
   if (noise_samples < 1) throw Error("stage2.noise_samples must be >= 1");
   if (!(feature_cache_gb >= 0)) throw Error("stage2.feature_cache_gb must be >= 0");
+  if (!(cache_min_draws >= 0)) throw Error("stage2.cache_min_draws must be >= 0 (0: always cache)");
   if (probe_every < 0 || probe_windows < 1) throw Error("stage2.probe_every must be >= 0 and stage2.probe_windows >= 1");
   if (probe_every > 0 && (log_every < 1 || probe_every % log_every != 0))
     throw Error("stage2.probe_every = " + std::to_string(probe_every) + " must be a multiple of stage2.log_every = " +
@@ -113,10 +115,18 @@ Stage2Task::Stage2Task(policy::PolicyModel model, const TrainingData& data, Stag
     data::WindowSampler probe_sampler(data.lengths(), probe_options);
     probe_windows_ = probe_sampler.sample(0, options_.probe_windows);
   }
-  // Frozen work once: the backbone's features when it does not read the memory.
-  if (options_.cache_features && !model_->memory_config.in_backbone())
-    cache_ = FeatureCache::build(*model_, data, sampler_, text_, seed_,
-                                 FeatureCacheOptions{32, options_.feature_cache_gb});
+  // Frozen work once: the backbone's features when it does not read the memory, and the run draws enough windows
+  // for the cache to pay. The run's whole length decides, so a resumed run computes its features as before.
+  if (options_.cache_features && !model_->memory_config.in_backbone()) {
+    const int64_t draws = options_.max_steps * options_.batch_size;
+    if (feature_cache_pays(draws, sampler_.num_frames(), options_.cache_min_draws))
+      cache_ = FeatureCache::build(*model_, data, sampler_, text_, seed_,
+                                   FeatureCacheOptions{32, options_.feature_cache_gb});
+    else
+      spdlog::info("stage2: no feature cache: {} steps x {} windows draw {} of {} windows (< stage2.cache_min_draws = "
+                   "{} x), so the frozen backbone runs each step instead",
+                   options_.max_steps, options_.batch_size, draws, sampler_.num_frames(), options_.cache_min_draws);
+  }
 }
 
 backbone::BackboneFeatures Stage2Task::features(const std::vector<data::Window>& windows,

@@ -219,6 +219,52 @@ TEST(Cli, TrainWithNprocRunsTwoRanksAndRefusesAResumeOfAnotherSizeOrAMissingGpu)
   fs::remove_all(dir);
 }
 
+// The pipeline's backbones side by side ([reproduce] side_by_side): one lane process per backbone, whose lines carry
+// its name; a lane that fails is named, the other's work is kept, and a rerun resumes.
+TEST(Cli, ReproduceRunsTheBackbonesSideBySideAndNamesALaneThatFails) {
+  const std::string dir = scratch("lanes");
+  const std::string plan = " --preset tiny --set 'reproduce.variants=[\"none\"]' --set reproduce.recon_ablation=false"
+                           " --set reproduce.shuffled_control=false --set reproduce.heldout_demos=0";
+  const CliRun r = run("reproduce" + plan + " --out " + dir + "/ok", 300);
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  const size_t unet_done = r.out.find("[unet] lane unet finished"), dit_done = r.out.find("[dit] lane dit finished");
+  ASSERT_NE(unet_done, std::string::npos) << r.out;
+  ASSERT_NE(dit_done, std::string::npos) << r.out;
+  // At once, not one after the other: each lane printed before the other had finished.
+  EXPECT_LT(r.out.find("[dit] "), unet_done) << r.out;
+  EXPECT_LT(r.out.find("[unet] "), dit_done) << r.out;
+  std::ifstream phases(dir + "/ok/report/phases.json");
+  const auto j = nlohmann::json::parse(phases);
+  int in_lanes = 0;
+  for (const auto& p : j) {
+    const std::string name = p.at("name"), lane = p.value("lane", "");
+    EXPECT_EQ(p.at("status"), "done") << name;
+    const bool shared = name.rfind("collect/", 0) == 0 || name.rfind("embed/", 0) == 0 || name == "autoencoder" ||
+                        name == "latents";
+    EXPECT_EQ(lane, shared ? "" : name.find("unet") != std::string::npos ? "unet" : "dit") << name;
+    in_lanes += !lane.empty();
+  }
+  EXPECT_EQ(in_lanes, 6);  // stage1, stage2, eval of each backbone
+  for (const char* b : {"unet", "dit"})
+    EXPECT_TRUE(fs::exists(dir + "/ok/eval/" + std::string(b) + "_none/bowl_plate.json")) << b;
+  EXPECT_TRUE(fs::exists(dir + "/ok/report/report.md"));
+
+  // A setting only the DiT reads fails its lane; the UNet lane still finishes, and no report is written.
+  const CliRun bad = run("reproduce" + plan + " --set dit.feature_t=2 --out " + dir + "/bad", 300);
+  EXPECT_EQ(bad.exit_code, 1) << bad.out;
+  EXPECT_NE(bad.out.find("lane dit (exit 1) failed"), std::string::npos) << bad.out;
+  EXPECT_NE(bad.out.find("dit.feature_t"), std::string::npos) << bad.out;
+  EXPECT_NE(bad.out.find("[unet] lane unet finished"), std::string::npos) << bad.out;
+  EXPECT_FALSE(fs::exists(dir + "/bad/report/report.md"));
+  // Rerun with the setting fixed: the UNet lane's phases are skipped, the DiT lane's run.
+  const CliRun again = run("reproduce" + plan + " --out " + dir + "/bad", 300);
+  ASSERT_EQ(again.exit_code, 0) << again.out;
+  EXPECT_EQ(again.out.find("phase stage1/unet: starting"), std::string::npos) << again.out;
+  EXPECT_NE(again.out.find("phase stage1/dit: starting"), std::string::npos) << again.out;
+  EXPECT_TRUE(fs::exists(dir + "/bad/report/report.md"));
+  fs::remove_all(dir);
+}
+
 // The malformed-input corpus (scripts/make_bad_inputs.py) through every command that reads that kind of file:
 // each run fails (non-zero), names the file, and writes nothing.
 TEST(Cli, EveryMalformedInputIsRefusedByNameWithNothingWritten) {

@@ -1,5 +1,8 @@
 #include "memoryvam/eval/report.h"
 
+#include <sys/wait.h>
+#include <unistd.h>
+
 #include <filesystem>
 #include <fstream>
 
@@ -61,6 +64,45 @@ TEST(Report, AssemblesTablesPlotsConfigsAndTimes) {
   EXPECT_NE(md.find("[02_table2.csv](tables/02_table2.csv)"), std::string::npos);
   EXPECT_NE(md.find("![success](plots/success.png)"), std::string::npos);
   EXPECT_NE(md.find("```toml\n[run]\nseed = 0\n```"), std::string::npos) << md;
+}
+
+TEST(Report, ProcessesRecordingPhasesSideBySideLoseNoUpdate) {
+  test::TempDir dir;
+  constexpr int kPerProcess = 40;
+  std::vector<pid_t> pids;
+  for (const char* lane : {"unet", "dit"}) {
+    const pid_t pid = ::fork();
+    ASSERT_GE(pid, 0);
+    if (pid == 0) {
+      for (int i = 0; i < kPerProcess; ++i)
+        record_phase(dir.path(), {std::string(lane) + "/" + std::to_string(i), 1.0, "done", "", lane});
+      ::_exit(0);
+    }
+    pids.push_back(pid);
+  }
+  for (pid_t p : pids) {
+    int status = 0;
+    ::waitpid(p, &status, 0);
+    EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0);
+  }
+  const auto phases = read_phases(dir.path());
+  EXPECT_EQ(phases.size(), 2u * kPerProcess);
+  for (const auto& p : phases) EXPECT_EQ(p.name.substr(0, p.lane.size()), p.lane) << p.name;
+}
+
+TEST(Report, LanesGetAColumnAndTheWallTimeOfTheLongestLane) {
+  test::TempDir dir;
+  const std::string d = dir.path();
+  record_phase(d, {"collect", 30.0, "done", ""});
+  record_phase(d, {"stage1/unet", 100.0, "done", "", "unet"});
+  record_phase(d, {"eval/unet", 20.0, "done", "", "unet"});
+  record_phase(d, {"stage1/dit", 90.0, "done", "", "dit"});
+  const std::string md = render_report(d);
+  EXPECT_NE(md.find("| phase | lane | status |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| stage1/unet | unet | done | 1 min 40 s | 100.0 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| **total** |  |  | 4 min 00 s | 240.0 |"), std::string::npos) << md;
+  // 30 s alone, then the lanes side by side: unet's 120 s is the longer.
+  EXPECT_NE(md.find("| **wall time, lanes side by side** |  |  | 2 min 30 s | 150.0 |"), std::string::npos) << md;
 }
 
 TEST(Report, ErrorsNameTheFile) {

@@ -110,5 +110,14 @@ TEST(FeatureCache, NoiseIsPerWindowAndCacheRefusesWhatItCannotHold) {
   EXPECT_THROW(window_features(*full.model, full.data, w, full.text, 1), Error);
 }
 
+TEST(FeatureCache, PaysOnlyWhenTheRunDrawsAsManyWindowsAsThereAre) {
+  // The reproduce's Stage 2: 1 500 steps x 16 = 24 000 draws of 37 394 windows does not pay; 4 000 steps does.
+  EXPECT_FALSE(feature_cache_pays(1500 * 16, 37394, 1.0));
+  EXPECT_TRUE(feature_cache_pays(4000 * 16, 37394, 1.0));
+  EXPECT_TRUE(feature_cache_pays(37394, 37394, 1.0));
+  EXPECT_TRUE(feature_cache_pays(4, 37394, 0.0));  // 0: always
+  EXPECT_FALSE(feature_cache_pays(60000, 37394, 2.0));
+}
+
 }  // namespace
 }  // namespace mvam::train

@@ -656,6 +656,7 @@ TEST_F(TrainStages, Stage2WithCachedFeaturesTrainsLikeRecomputingThem) {
       for (const bool cached : {true, false}) {
         core::Config cc = c;
         cc.set(std::string("stage2.cache_features=") + (cached ? "true" : "false"));
+        cc.set("stage2.cache_min_draws=0");  // 4 steps draw fewer windows than there are: cache anyway
         const std::string out = dir_->file("s2_cache_" + bb + variant + (cached ? "_on" : "_off"));
         weights.push_back(core::read_safetensors(run_stage2(cc, files_, ckpt, out, {}).last_checkpoint).tensors);
         runs.push_back(read_metrics(out));

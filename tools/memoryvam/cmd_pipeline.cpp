@@ -4,6 +4,7 @@
 #include <fmt/format.h>
 
 #include "commands.h"
+#include "memoryvam/dist/launcher.h"
 #include "memoryvam/eval/checkpoint_demo.h"
 #include "memoryvam/eval/pipeline.h"
 #include "memoryvam/eval/report.h"
@@ -16,6 +17,7 @@ struct PipelineArgs {
   PresetOptions preset;
   std::vector<std::string> tasks;
   std::string out;
+  std::string lane;
   bool train = false;
 };
 
@@ -36,6 +38,9 @@ void add_pipeline_command(CLI::App& app, const std::string& name, const std::str
   args->preset.add_to(cmd);
   cmd->add_option("--tasks", args->tasks, "tasks to run (default: the preset's [" + name + "] tasks)");
   cmd->add_option("--out", args->out, "run folder (default: the preset's [" + name + "] out_dir); rerun to resume");
+  // Internal: a side-by-side run (eval/pipeline.h) reruns itself once per backbone with --lane <backbone>.
+  cmd->add_option("--lane", args->lane, "run as one lane of a side-by-side run: this backbone's phases only")
+      ->group("");
   if (name == "demo")
     cmd->add_flag("--train", args->train,
                   "train from scratch (collect, autoencoder, Stage 1, Stage 2, evaluate) instead of evaluating the "
@@ -54,7 +59,11 @@ void add_pipeline_command(CLI::App& app, const std::string& name, const std::str
       plan = eval::PipelinePlan::from(cfg, name);
       if (!args->out.empty()) plan.out_dir = args->out;
     }
+    plan.lane = args->lane;
+    plan.lane_command = dist::this_process_arguments();
+    plan.lane_command.front() = "/proc/self/exe";
     const auto r = eval::run_pipeline(cfg, plan);
+    if (!plan.lane.empty()) return fmt::print("lane {} finished in {}\n", plan.lane, eval::format_duration(r.wall_seconds));
     fmt::print("\n{}\n", r.summary_markdown);
     fmt::print("{} finished in {}; report: {}\n", name, eval::format_duration(r.wall_seconds), r.report_path);
   });

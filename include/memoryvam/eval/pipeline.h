@@ -17,6 +17,12 @@
 //   report/                                          report.md, tables (md/csv/json), plots, configs, phases.json
 // Running again resumes: finished phases (recorded in report/phases.json) are skipped, an interrupted training
 // run continues from its newest checkpoint, and evaluation redoes only the tasks without a result file.
+//
+// Side by side (plan.side_by_side with a lane_command): after the shared phases (collect, autoencoder, embeddings,
+// latents) every backbone's phases run at once in a lane, a process of its own (lane_command + "--lane <backbone>")
+// with one compute thread (OMP_NUM_THREADS = OPENBLAS_NUM_THREADS = 1 unless set), its output lines prefixed with
+// "[<backbone>]"; this process supervises them and writes the report when all are done. On 2 cores, two such
+// processes train 1.7x as many samples per second as one process with the default threads (bench/README.md).
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -45,12 +51,21 @@ struct PipelinePlan {
   bool equal_compute = false;
   /// Config overrides applied before anything is built ("stage1.max_steps=200", ...).
   std::vector<std::string> overrides;
+  /// Train and evaluate the backbones side by side, each in a lane of its own (needs lane_command).
+  bool side_by_side = false;
+  /// The command line that reruns this invocation (argv[0] the executable); a lane runs it with "--lane <backbone>"
+  /// appended. Empty: the backbones run one after another in this process.
+  std::vector<std::string> lane_command;
+  /// Set in a lane: this process runs only this backbone's phases (the shared ones are done) and writes no report.
+  std::string lane;
   /// Reads [<section>]: out_dir, tasks, variants, backbones, demos_per_task, resolution, eval_episodes,
-  /// recon_ablation, shuffled_control, heldout_demos, equal_compute, overrides. Validates task, variant and backbone names.
+  /// recon_ablation, shuffled_control, heldout_demos, equal_compute, side_by_side, overrides. Validates task,
+  /// variant and backbone names.
   static PipelinePlan from(const core::Config& cfg, const std::string& section);
 };
 
 struct PipelineResult {
+  /// Empty in a lane (the parent writes the report).
   std::string report_path;
   /// The main success table (Markdown) printed at the end.
   std::string summary_markdown;

@@ -3,12 +3,12 @@
 //
 // Folder layout (everything optional except the folder itself):
 //   <dir>/report_meta.json   {"title": ..., "command": ..., "machine": ..., "notes": [...]}
-//   <dir>/phases.json        [{"name": "collect", "wall_s": 312.5, "status": "done", "note": "..."}, ...]
+//   <dir>/phases.json        [{"name": "collect", "wall_s": 312.5, "status": "done", "note": "...", "lane": "unet"}, ...]
 //   <dir>/tables/<stem>.json  Table JSON written by write_table (the .md/.csv beside it are linked)
 //   <dir>/plots/<name>.png    linked as images
 //   <dir>/configs/<name>.toml resolved configs, linked and inlined
 //
-//   mvam::eval::record_phase(dir, {"stage1_full_unet", 1234.5, "done"});   // upserts by name, atomic
+//   mvam::eval::record_phase(dir, {"stage1_full_unet", 1234.5, "done"});   // upserts by name, atomic, locked
 //   mvam::eval::write_report(dir);                                         // <dir>/report.md, atomic
 //
 // Sections follow that order; tables, plots and configs are sorted by file name (prefix them "01_", "02_" to order).
@@ -23,11 +23,14 @@ struct PhaseTiming {
   /// "done", "running", "skipped" (resumed from an earlier run), "failed", "interrupted" (SIGINT / SIGTERM), ...
   std::string status = "done";
   std::string note;
+  /// The lane (a process running beside others, eval/pipeline.h) that ran it; empty for a phase that ran alone.
+  std::string lane;
 };
 
 /// Reads <dir>/phases.json (empty when the file does not exist).
 std::vector<PhaseTiming> read_phases(const std::string& dir);
-/// Replaces the phase with the same name, or appends it; rewrites phases.json atomically.
+/// Replaces the phase with the same name, or appends it; rewrites phases.json atomically, holding an exclusive lock
+/// on <dir>/phases.json.lock so that processes recording phases side by side lose no update.
 void record_phase(const std::string& dir, const PhaseTiming& phase);
 
 /// The Markdown text of the report for `dir`. Throws mvam::Error when the folder does not exist or a JSON file in it

@@ -36,6 +36,11 @@ backbone::BackboneFeatures window_features(policy::PolicyModelImpl& model, const
                                            const std::vector<data::Window>& windows,
                                            const backbone::TextEncoding& text, uint64_t seed);
 
+/// Whether caching pays: a window costs about the same to compute for the cache as inside a step (UNet 9 vs 10.6 ms,
+/// DiT 4.9 vs 3.5 ms, bench/README.md), so the cache of all `windows` saves time once a run draws more than that
+/// many: `draws` (steps x batch) >= min_draws x windows. min_draws = 0: always.
+bool feature_cache_pays(int64_t draws, int64_t windows, double min_draws);
+
 struct FeatureCacheOptions {
   /// Windows per backbone forward while building.
   int64_t batch = 32;

@@ -47,9 +47,11 @@ struct Stage2Options {
   /// (the frozen backbone is most of a step's cost; docs/training.md).
   int64_t noise_samples = 1;
   /// Compute the frozen backbone's features of every window once (train/feature_cache.h) when the backbone does
-  /// not read the memory (none, pathway2), instead of every step; up to feature_cache_gb of memory.
+  /// not read the memory (none, pathway2), instead of every step; up to feature_cache_gb of memory, and only when
+  /// the run draws at least cache_min_draws times as many windows as there are (feature_cache_pays).
   bool cache_features = true;
   double feature_cache_gb = 8.0;
+  double cache_min_draws = 1.0;
   OptimizerOptions optimizer;  ///< lr 1e-4 in the paper preset
   static Stage2Options from(const core::Config& cfg);
   void validate() const;
