@@ -71,7 +71,7 @@ ChildrenResult run_children(const std::vector<ChildCommand>& commands, const Sup
         ::dup2(fds[1], STDOUT_FILENO);
         ::dup2(fds[1], STDERR_FILENO);
       }
-      ::execv(args[0], args.data());
+      ::execv(c.executable.empty() ? args[0] : c.executable.c_str(), args.data());
       ::_exit(127);
     }
     ::setpgid(pid, pid);  // as the child does: whichever runs first, the group exists before it is signalled

@@ -47,7 +47,7 @@ int launch_local(const std::vector<std::string>& argv, int nproc, double grace_s
   for (int r = 0; r < nproc; ++r) {
     core::ChildCommand c;
     c.argv = argv;
-    c.argv[0] = "/proc/self/exe";
+    c.executable = "/proc/self/exe";
     c.label = "rank " + std::to_string(r);
     c.env = {{"RANK", std::to_string(r)},
              {"LOCAL_RANK", std::to_string(r)},

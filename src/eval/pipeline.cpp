@@ -322,7 +322,6 @@ void embeddings_phase(PipelineRun& run) {
 // 4. The training data's latents through the frozen autoencoder, cached next to each dataset file (the first load
 // builds the caches; lanes then read them).
 void latents_phase(PipelineRun& run) {
-  if (run.plan.backbones.empty()) return;
   run.phases.run("latents", [&] { run.training_data(); });
 }
 
@@ -426,6 +425,7 @@ void run_lanes(PipelineRun& run) {
     core::ChildCommand c;
     c.argv = run.plan.lane_command;
     c.argv.insert(c.argv.end(), {"--lane", b});
+    c.executable = "/proc/self/exe";
     c.env = {{"OMP_NUM_THREADS", "1", false}, {"OPENBLAS_NUM_THREADS", "1", false}};
     c.label = b;
     c.prefix_output = true;

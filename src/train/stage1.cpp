@@ -49,9 +49,8 @@ Stage1Options Stage1Options::from(const core::Config& cfg) {
 void Stage1Options::validate() const {
   if (memoryless_steps < 0) throw Error("stage1.memoryless_steps must be >= 0");
   if (memory_lr_mult <= 0) throw Error("stage1.memory_lr_mult must be > 0");
-  if (lambda_recon < 0 || lambda_eos < 0) throw Error("recon.lambda and cue_gate.lambda must be >= 0");
-  if (sigma_clip < 0) throw Error("history.sigma_clip must be >= 0");
-  if (frame_stride < 1) throw Error("policy.frame_stride must be >= 1");
+  if (lambda_recon < 0) throw Error("recon.lambda must be >= 0");
+  validate_memory_loss_options(*this);
   optimizer.validate();
 }
 

@@ -40,9 +40,7 @@ Stage2Options Stage2Options::from(const core::Config& cfg) {
 }
 
 void Stage2Options::validate() const {
-  if (lambda_eos < 0) throw Error("cue_gate.lambda must be >= 0");
-  if (sigma_clip < 0) throw Error("history.sigma_clip must be >= 0");
-  if (frame_stride < 1) throw Error("policy.frame_stride must be >= 1");
+  validate_memory_loss_options(*this);
   if (noise_samples < 1) throw Error("stage2.noise_samples must be >= 1");
   if (!(feature_cache_gb >= 0)) throw Error("stage2.feature_cache_gb must be >= 0");
   if (!(cache_min_draws >= 0)) throw Error("stage2.cache_min_draws must be >= 0 (0: always cache)");

@@ -13,7 +13,7 @@ namespace mvam::core {
 namespace {
 
 ChildCommand shell(const std::string& script, const std::string& label, bool prefix = true) {
-  return ChildCommand{{"/bin/sh", "-c", script}, {}, label, prefix};
+  return ChildCommand{{"/bin/sh", "-c", script}, "", {}, label, prefix};
 }
 
 TEST(ChildProcesses, CodesAreInOrderAndTheFirstFailureInTimeIsNamed) {
@@ -23,7 +23,10 @@ TEST(ChildProcesses, CodesAreInOrderAndTheFirstFailureInTimeIsNamed) {
   EXPECT_EQ(r.first_failed, 2);
   const auto none = run_children({shell("exit 0", "a")}, {});
   EXPECT_EQ(none.first_failed, -1);
-  EXPECT_EQ(run_children({{{"/no/such/program"}, {}, "missing", false}}, {}).codes, std::vector<int>{127});
+  EXPECT_EQ(run_children({{{"/no/such/program"}, "", {}, "missing", false}}, {}).codes, std::vector<int>{127});
+  // argv[0] is the name the child sees; the executable is what runs.
+  EXPECT_EQ(run_children({{{"named", "-c", "test \"$0\" = named"}, "/bin/sh", {}, "named", false}}, {}).codes,
+            std::vector<int>{0});
 }
 
 TEST(ChildProcesses, EveryOutputLineComesPrefixedWithItsLabel) {

@@ -631,6 +631,25 @@ TEST_F(TrainStages, Stage2ProbeLogsTheSampledActionError) {
   EXPECT_THROW(Stage2Options::from(bad), mvam::Error);
 }
 
+// The keys both stages read outside their sections are refused by both, by name.
+TEST(TrainStageOptions, SharedMemoryLossKeysAreValidatedByBothStages) {
+  for (const char* kv : {"cue_gate.lambda=-1", "history.sigma_clip=-0.5", "policy.frame_stride=0",
+                         "stage2.cache_min_draws=-1"}) {
+    core::Config c = core::Config::load_preset("tiny");
+    c.set(kv);
+    const std::string key = std::string(kv).substr(0, std::string(kv).find('='));
+    for (const bool stage2 : {false, true}) {
+      if (!stage2 && key.rfind("stage2.", 0) == 0) continue;
+      try {
+        stage2 ? (void)Stage2Options::from(c) : (void)Stage1Options::from(c);
+        ADD_FAILURE() << kv << " accepted by stage " << (stage2 ? 2 : 1);
+      } catch (const mvam::Error& e) {
+        EXPECT_NE(std::string(e.what()).find(key), std::string::npos) << e.what();
+      }
+    }
+  }
+}
+
 // The feature cache changes nothing but the cost: Stage 2 with cached backbone features logs the same losses and
 // probes, and ends on the same weights, as recomputing them every step (none and pathway2, both backbones), to
 // float32 rounding.

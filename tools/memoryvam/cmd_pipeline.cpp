@@ -61,7 +61,6 @@ void add_pipeline_command(CLI::App& app, const std::string& name, const std::str
     }
     plan.lane = args->lane;
     plan.lane_command = dist::this_process_arguments();
-    plan.lane_command.front() = "/proc/self/exe";
     const auto r = eval::run_pipeline(cfg, plan);
     if (!plan.lane.empty()) return fmt::print("lane {} finished in {}\n", plan.lane, eval::format_duration(r.wall_seconds));
     fmt::print("\n{}\n", r.summary_markdown);

@@ -2,7 +2,7 @@
 // Runs commands as child processes side by side and supervises them: the `--nproc` launcher's ranks
 // (dist/launcher.h) and the reproduce's lanes (eval/pipeline.h).
 //
-//   std::vector<mvam::core::ChildCommand> cmds = {{{"/proc/self/exe", "reproduce", "--lane", "unet"}, env, "unet", true}};
+//   std::vector<mvam::core::ChildCommand> cmds = {{{"memoryvam", "reproduce", "--lane", "unet"}, "/proc/self/exe", env, "unet", true}};
 //   mvam::core::ChildrenResult r = mvam::core::run_children(cmds, {});   // r.codes: 0, or 128 + signal, per command
 //
 // Each child runs in a process group of its own, so a terminal's Ctrl-C reaches only this process, which passes
@@ -22,8 +22,10 @@ struct ChildEnv {
 };
 
 struct ChildCommand {
-  /// argv[0] is the executable (run with execv; "/proc/self/exe" reruns this program).
+  /// The child's argv; argv[0] is what `ps` shows.
   std::vector<std::string> argv;
+  /// The file execv runs; empty: argv[0]. "/proc/self/exe" reruns this program.
+  std::string executable;
   std::vector<ChildEnv> env;
   /// Names the child in messages ("rank 1", "unet").
   std::string label;

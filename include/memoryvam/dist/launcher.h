@@ -19,7 +19,7 @@ int free_port();
 /// This process's command line (from /proc/self/cmdline), for the ranks to run again.
 std::vector<std::string> this_process_arguments();
 
-/// Runs `argv` (argv[0] is ignored: the ranks run /proc/self/exe) as `nproc` ranks and waits for them. Returns 0
+/// Runs `argv` (the ranks run /proc/self/exe; argv[0] is only their name) as `nproc` ranks and waits for them. Returns 0
 /// when every rank exited 0, else the exit code of the first rank that failed (128 + signal for a signal). Throws
 /// mvam::Error when nproc < 2 or a rank cannot be started.
 int launch_local(const std::vector<std::string>& argv, int nproc, double grace_s = 10.0);

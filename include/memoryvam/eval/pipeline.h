@@ -53,8 +53,8 @@ struct PipelinePlan {
   std::vector<std::string> overrides;
   /// Train and evaluate the backbones side by side, each in a lane of its own (needs lane_command).
   bool side_by_side = false;
-  /// The command line that reruns this invocation (argv[0] the executable); a lane runs it with "--lane <backbone>"
-  /// appended. Empty: the backbones run one after another in this process.
+  /// The command line that reruns this invocation (run as /proc/self/exe: this program; argv[0] is only its name); a
+  /// lane runs it with "--lane <backbone>" appended. Empty: the backbones run one after another in this process.
   std::vector<std::string> lane_command;
   /// Set in a lane: this process runs only this backbone's phases (the shared ones are done) and writes no report.
   std::string lane;

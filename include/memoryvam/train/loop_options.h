@@ -44,12 +44,20 @@ TrainerOptions trainer_options(const Options& o, const std::string& run_dir, int
 }
 
 /// The keys Stage 1 and Stage 2 both read outside their own section: cue_gate.lambda (λ_eos), history.sigma_clip
-/// (training noise on the history) and policy.frame_stride. Each stage's Options::validate() checks them.
+/// (training noise on the history) and policy.frame_stride. Each stage's Options::validate() checks them with
+/// validate_memory_loss_options.
 template <class Options>
 void read_memory_loss_options(const core::Config& cfg, Options& o) {
   o.lambda_eos = cfg.get_or<double>("cue_gate.lambda", o.lambda_eos);
   o.sigma_clip = cfg.get_or<double>("history.sigma_clip", o.sigma_clip);
   o.frame_stride = cfg.get_or<int64_t>("policy.frame_stride", o.frame_stride);
+}
+
+template <class Options>
+void validate_memory_loss_options(const Options& o) {
+  if (o.lambda_eos < 0) throw Error("cue_gate.lambda must be >= 0");
+  if (o.sigma_clip < 0) throw Error("history.sigma_clip must be >= 0");
+  if (o.frame_stride < 1) throw Error("policy.frame_stride must be >= 1");
 }
 
 }  // namespace mvam::train
