@@ -3,6 +3,7 @@
 #include <torch/torch.h>
 
 #include "memoryvam/core/error.h"
+#include "memoryvam/policy/batch_rows.h"
 
 namespace mvam::policy {
 
@@ -85,12 +86,7 @@ ChunkStep ActionChunker::step(const std::vector<PolicyObservation>& observations
       const at::Tensor index = torch::tensor(rows, torch::kLong);
       chunk_.index_copy_(0, index, plan.actions);
       completion_.index_copy_(0, index, plan.completion);
-      const auto whole = [&](const at::Tensor& t) {
-        if (!t.defined()) return t;
-        std::vector<int64_t> shape = t.sizes().vec();
-        shape[0] = num_envs_;
-        return torch::zeros(shape, t.options()).index_copy_(0, index, t);
-      };
+      const auto whole = [&](const at::Tensor& t) { return scatter_rows(t, index, num_envs_); };
       const GateInputs& g = plan.gate_inputs;
       out.gate_inputs = {whole(g.vis), whole(g.memory), whole(g.memory_mask), whole(g.lang)};
     }

@@ -11,6 +11,7 @@
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/seed.h"
 #include "memoryvam/core/shape.h"
+#include "memoryvam/policy/batch_rows.h"
 
 namespace mvam::policy {
 
@@ -173,6 +174,7 @@ void Policy::reset(int64_t batch) {
   batch_ = episodes_ = batch;
   rows_.resize(static_cast<size_t>(batch));
   std::iota(rows_.begin(), rows_.end(), 0);
+  rows_index_ = at::Tensor();  // every row: kept() and prepare() need no index
   calls_ = 0;
 }
 
@@ -198,12 +200,12 @@ void Policy::keep_rows(const std::vector<int64_t>& rows) {
     if (f.latent.defined()) f.latent = f.latent.index_select(0, index);
   }
   rows_ = rows;
+  rows_index_ = torch::tensor(rows, torch::kLong).to(model_->device());
   batch_ = static_cast<int64_t>(rows.size());
 }
 
 at::Tensor Policy::kept(const at::Tensor& whole) const {
-  if (batch_ == episodes_) return whole;
-  return whole.index_select(0, torch::tensor(rows_, torch::kLong).to(whole.device()));
+  return batch_ == episodes_ ? whole : gather_rows(whole, rows_index_);
 }
 
 backbone::TextEncoding Policy::encode_text(const std::vector<std::string>& instructions) {
@@ -240,14 +242,7 @@ Policy::Prepared Policy::prepare(const std::vector<PolicyObservation>& observati
   // Streaming memory sees every frame; it keeps reset()'s rows, so the rows keep_rows() dropped get zeros.
   t0 = Clock::now();
   if (state_->memory) {
-    if (batch_ == episodes_) {
-      state_->memory->append(x);
-    } else {
-      std::vector<int64_t> whole_shape = x.sizes().vec();
-      whole_shape[0] = episodes_;
-      state_->memory->append(
-          torch::zeros(whole_shape, x.options()).index_copy_(0, torch::tensor(rows_, torch::kLong).to(x.device()), x));
-    }
+    state_->memory->append(batch_ == episodes_ ? x : scatter_rows(x, rows_index_, episodes_));
   }
   timing.memory_ms += ms_since(t0, model_->device());
   // Recent frames: enough to pick r of them at the configured stride.

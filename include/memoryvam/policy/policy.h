@@ -177,6 +177,7 @@ class Policy {
   int64_t batch_ = 0;     // rows computed per call (rows_.size())
   int64_t episodes_ = 0;  // the batch of reset(): the streaming memory's rows and the noise draws' rows
   std::vector<int64_t> rows_;
+  at::Tensor rows_index_;  // rows_ as an int64 tensor on the model's device, once keep_rows() dropped some
   int64_t calls_ = 0;
   std::string config_toml_;
 };
