@@ -45,6 +45,10 @@ void relay_lines(int fd, const std::string& label) {
 
 }  // namespace
 
+std::vector<ChildEnv> one_compute_thread_env() {
+  return {{"OMP_NUM_THREADS", "1", false}, {"OPENBLAS_NUM_THREADS", "1", false}};
+}
+
 ChildrenResult run_children(const std::vector<ChildCommand>& commands, const SuperviseOptions& options) {
   for (const auto& c : commands)
     if (c.argv.empty()) throw Error("run_children: a command without an executable");
@@ -63,7 +67,13 @@ ChildrenResult run_children(const std::vector<ChildCommand>& commands, const Sup
     for (const auto& a : c.argv) args.push_back(const_cast<char*>(a.c_str()));
     args.push_back(nullptr);
     const pid_t pid = ::fork();
-    if (pid < 0) abandon("fork() failed for " + c.label);
+    if (pid < 0) {
+      if (c.prefix_output) {
+        ::close(fds[0]);
+        ::close(fds[1]);
+      }
+      abandon("fork() failed for " + c.label);
+    }
     if (pid == 0) {
       ::setpgid(0, 0);
       for (const auto& e : c.env) ::setenv(e.name.c_str(), e.value.c_str(), e.overwrite ? 1 : 0);

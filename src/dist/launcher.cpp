@@ -53,10 +53,8 @@ int launch_local(const std::vector<std::string>& argv, int nproc, double grace_s
              {"LOCAL_RANK", std::to_string(r)},
              {"WORLD_SIZE", std::to_string(nproc)},
              {"MASTER_ADDR", "127.0.0.1"},
-             {"MASTER_PORT", std::to_string(port)},
-             // As torchrun does: one compute thread per rank unless the user chose (N ranks x all cores oversubscribes).
-             {"OMP_NUM_THREADS", "1", false},
-             {"OPENBLAS_NUM_THREADS", "1", false}};
+             {"MASTER_PORT", std::to_string(port)}};
+    for (auto& e : core::one_compute_thread_env()) c.env.push_back(std::move(e));
     ranks.push_back(std::move(c));
   }
   // A rank that fails leaves the others waiting on it: they get grace_s, then are killed.

@@ -426,7 +426,7 @@ void run_lanes(PipelineRun& run) {
     c.argv = run.plan.lane_command;
     c.argv.insert(c.argv.end(), {"--lane", b});
     c.executable = "/proc/self/exe";
-    c.env = {{"OMP_NUM_THREADS", "1", false}, {"OPENBLAS_NUM_THREADS", "1", false}};
+    c.env = core::one_compute_thread_env();
     c.label = b;
     c.prefix_output = true;
     lanes.push_back(std::move(c));

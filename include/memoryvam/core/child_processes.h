@@ -21,6 +21,10 @@ struct ChildEnv {
   bool overwrite = true;
 };
 
+/// OMP_NUM_THREADS = OPENBLAS_NUM_THREADS = 1 unless the user set them: processes that share the cores each
+/// compute on one thread, as torchrun's ranks do (N processes x all cores oversubscribes).
+std::vector<ChildEnv> one_compute_thread_env();
+
 struct ChildCommand {
   /// The child's argv; argv[0] is what `ps` shows.
   std::vector<std::string> argv;
