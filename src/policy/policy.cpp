@@ -1,5 +1,7 @@
 #include "memoryvam/policy/policy.h"
 
+#include <ATen/record_function.h>
+
 #include <algorithm>
 #include <chrono>
 #include <numeric>
@@ -25,6 +27,25 @@ double ms_since(Clock::time_point t0, const c10::Device& device) {
   core::synchronize(device);
   return ms_since(t0);
 }
+
+// One stage of a call: its wall time added to `ms` (on a GPU once its kernels are done), and its RecordFunction user
+// scope open while it runs (free unless a census listens).
+class Stage {
+ public:
+  Stage(const char* scope, double& ms, const c10::Device& device)
+      : scope_(at::RecordScope::USER_SCOPE), ms_(ms), device_(device), t0_(Clock::now()) {
+    if (scope_.isActive()) scope_.before(scope);
+  }
+  ~Stage() { ms_ += ms_since(t0_, device_); }
+  Stage(const Stage&) = delete;
+  Stage& operator=(const Stage&) = delete;
+
+ private:
+  at::RecordFunction scope_;
+  double& ms_;
+  c10::Device device_;
+  Clock::time_point t0_;
+};
 
 std::string toml_string(const std::string& s) {
   std::string out = "\"";
@@ -228,23 +249,26 @@ Policy::Prepared Policy::prepare(const std::vector<PolicyObservation>& observati
                 std::to_string(batch_) + " environment(s)");
   c10::InferenceMode inference;  // cheaper than NoGradGuard; runtime tensors never need autograd
   Prepared p;
-  // Validate and normalise.
-  auto t0 = Clock::now();
-  p.processed = processor_.preprocess(observations, instructions);
-  p.processed.images = p.processed.images.to(model_->device());
-  if (p.processed.proprio.defined()) p.processed.proprio = p.processed.proprio.to(model_->device());
-  p.text = encode_text(instructions);
-  timing.preprocess_ms += ms_since(t0, model_->device());
-  // Frozen frame encoder: the history entry x_t (the backbone latent waits until a context needs the frame).
-  t0 = Clock::now();
-  const at::Tensor x = model_->embed_frames(p.processed.images);
-  timing.frame_encoder_ms += ms_since(t0, model_->device());
-  // Streaming memory sees every frame; it keeps reset()'s rows, so the rows keep_rows() dropped get zeros.
-  t0 = Clock::now();
+  const c10::Device device = model_->device();
+  {
+    // Validate and normalise.
+    Stage stage(kScopePreprocess, timing.preprocess_ms, device);
+    p.processed = processor_.preprocess(observations, instructions);
+    p.processed.images = p.processed.images.to(device);
+    if (p.processed.proprio.defined()) p.processed.proprio = p.processed.proprio.to(device);
+    p.text = encode_text(instructions);
+  }
+  at::Tensor x;
+  {
+    // Frozen frame encoder: the history entry x_t (the backbone latent waits until a context needs the frame).
+    Stage stage(kScopeFrameEncoder, timing.frame_encoder_ms, device);
+    x = model_->embed_frames(p.processed.images);
+  }
   if (state_->memory) {
+    // Streaming memory sees every frame; it keeps reset()'s rows, so the rows keep_rows() dropped get zeros.
+    Stage stage(kScopeMemory, timing.memory_ms, device);
     state_->memory->append(batch_ == episodes_ ? x : scatter_rows(x, rows_index_, episodes_));
   }
-  timing.memory_ms += ms_since(t0, model_->device());
   // Recent frames: enough to pick r of them at the configured stride.
   state_->recent_frames.push_back({p.processed.images, at::Tensor()});
   const size_t keep = static_cast<size_t>((model_->context_frames() - 1) * config_.frame_stride + 1);
@@ -280,26 +304,28 @@ Policy::CallInputs Policy::call_inputs(const std::vector<PolicyObservation>& obs
   Prepared p = prepare(observations, instructions, timing);
   c10::InferenceMode inference;
   CallInputs in;
-  // G of everything observed so far (all-false when memory is off).
-  auto t0 = Clock::now();
-  if (state_->memory) {
-    const memory::RecapOutput g = state_->memory->memory();
-    in.batch.memory = {kept(g.tokens), kept(g.mask)};
-  } else {
-    in.batch.memory = model_->no_memory(batch_);
+  const c10::Device device = model_->device();
+  {
+    // G of everything observed so far (all-false when memory is off).
+    Stage stage(kScopeMemory, timing.memory_ms, device);
+    if (state_->memory) {
+      const memory::RecapOutput g = state_->memory->memory();
+      in.batch.memory = {kept(g.tokens), kept(g.mask)};
+    } else {
+      in.batch.memory = model_->no_memory(batch_);
+    }
   }
-  timing.memory_ms += ms_since(t0, model_->device());
-
-  // Context: r frames, every frame_stride-th back from the newest; before enough frames exist the oldest repeats.
-  t0 = Clock::now();
-  const int64_t r = model_->context_frames(), n = static_cast<int64_t>(state_->recent_frames.size());
-  std::vector<int64_t> picked;
-  for (int64_t i = 0; i < r; ++i) picked.push_back(std::max<int64_t>(0, n - 1 - (r - 1 - i) * config_.frame_stride));
-  encode_context_latents(picked);
-  std::vector<at::Tensor> ctx;
-  for (int64_t i : picked) ctx.push_back(state_->recent_frames[i].latent);
-  in.batch.context = torch::stack(ctx, 1);
-  timing.frame_encoder_ms += ms_since(t0, model_->device());
+  {
+    // Context: r frames, every frame_stride-th back from the newest; before enough frames exist the oldest repeats.
+    Stage stage(kScopeFrameEncoder, timing.frame_encoder_ms, device);
+    const int64_t r = model_->context_frames(), n = static_cast<int64_t>(state_->recent_frames.size());
+    std::vector<int64_t> picked;
+    for (int64_t i = 0; i < r; ++i) picked.push_back(std::max<int64_t>(0, n - 1 - (r - 1 - i) * config_.frame_stride));
+    encode_context_latents(picked);
+    std::vector<at::Tensor> ctx;
+    for (int64_t i : picked) ctx.push_back(state_->recent_frames[i].latent);
+    in.batch.context = torch::stack(ctx, 1);
+  }
   in.batch.text = p.text;
   in.batch.proprio = p.processed.proprio;
   // This call's noise: the same draws whether the episode is planned alone or in a batch with others.
@@ -313,19 +339,20 @@ Policy::Planned Policy::plan(const PolicyBatch& batch, const at::Tensor& feature
                              StageTiming& timing) {
   c10::InferenceMode inference;
   Planned out;
-  // Backbone features at the fixed feature noise level (Pathway 1).
-  auto t0 = Clock::now();
-  const backbone::BackboneFeatures features = model_->features(batch, feature_noise);
-  timing.backbone_ms += ms_since(t0, model_->device());
-
-  // Action chunk (Pathway 2), normalised.
-  t0 = Clock::now();
-  out.actions = model_->sample_actions(features, batch, action_noise).to(torch::kCPU, torch::kFloat);
-  timing.action_ms += ms_since(t0);
-
-  // Cue Gate.
-  t0 = Clock::now();
-  // What leaves plan() is on the CPU, whatever device computed it.
+  const c10::Device device = model_->device();
+  backbone::BackboneFeatures features;
+  {
+    // Backbone features at the fixed feature noise level (Pathway 1).
+    Stage stage(kScopeBackbone, timing.backbone_ms, device);
+    features = model_->features(batch, feature_noise);
+  }
+  {
+    // Action chunk (Pathway 2), normalised.
+    Stage stage(kScopeAction, timing.action_ms, device);
+    out.actions = model_->sample_actions(features, batch, action_noise).to(torch::kCPU, torch::kFloat);
+  }
+  // Cue Gate. What leaves plan() is on the CPU, whatever device computed it.
+  Stage stage(kScopeGate, timing.gate_ms, device);
   if (model_->has_memory()) {
     out.completion = model_->gate(features, batch).prob.to(torch::kCPU, torch::kFloat);
     const auto cpu = [](const at::Tensor& t) { return t.to(torch::kCPU); };
@@ -333,15 +360,16 @@ Policy::Planned Policy::plan(const PolicyBatch& batch, const at::Tensor& feature
   } else {
     out.completion = torch::zeros({batch.context.size(0)}, torch::kFloat);
   }
-  timing.gate_ms += ms_since(t0);
   return out;
 }
 
 at::Tensor Policy::finish_call(const at::Tensor& normalised, StageTiming& timing) {
-  const auto t0 = Clock::now();
-  at::Tensor actions = processor_.unnormalize_actions(normalised);
-  check_finite(actions, "policy actions (model output)");
-  timing.postprocess_ms += ms_since(t0);
+  at::Tensor actions;
+  {
+    Stage stage(kScopePostprocess, timing.postprocess_ms, c10::Device(c10::kCPU));
+    actions = processor_.unnormalize_actions(normalised);
+    check_finite(actions, "policy actions (model output)");
+  }
   ++calls_;
   return actions;
 }

@@ -9,6 +9,7 @@
 #include <torch/torch.h>
 
 #include "memoryvam/core/error.h"
+#include "memoryvam/core/matmul_peak.h"
 #include "memoryvam/core/module_io.h"
 #include "memoryvam/policy/action_chunker.h"
 
@@ -93,6 +94,11 @@ PolicyBenchResult bench_policy(const core::Config& cfg, const PolicyBenchOptions
   r.p90_call_ms = quantile(totals, 0.9);
   r.p99_call_ms = quantile(totals, 0.99);
   r.median_call_cpu_ms = median(cpu);
+  // One more call, counted (the callbacks would distort a timed one), and the yardstick for its rates.
+  const auto counted = observations(options.warmup + options.calls, B, side, P);
+  r.call_census = core::take_op_census([&] { policy.infer_batch(counted, instr); });
+  r.matmul_peak_gflops = core::measure_matmul_peak(core::matmul_peak_size(policy.model()->device()), 10,
+                                                   policy.model()->device()).gflops;
 
   // A chunked episode: replan every n steps, observe in between.
   ActionChunker chunker(policy, B, options.episode_steps, 0);
@@ -111,6 +117,18 @@ PolicyBenchResult bench_policy(const core::Config& cfg, const PolicyBenchOptions
   r.ms_per_action = wall / static_cast<double>(r.episode_steps);
   r.median_observe_ms = median(observe_ms);
   return r;
+}
+
+std::vector<PolicyStageFigures> policy_stage_figures(const PolicyBenchResult& r) {
+  const StageTiming& m = r.median_call;
+  const std::pair<const char*, std::pair<const char*, double>> stages[] = {
+      {"preprocess", {kScopePreprocess, m.preprocess_ms}}, {"frame encoder", {kScopeFrameEncoder, m.frame_encoder_ms}},
+      {"memory", {kScopeMemory, m.memory_ms}},             {"backbone", {kScopeBackbone, m.backbone_ms}},
+      {"action", {kScopeAction, m.action_ms}},             {"gate", {kScopeGate, m.gate_ms}},
+      {"postprocess", {kScopePostprocess, m.postprocess_ms}}};
+  std::vector<PolicyStageFigures> out;
+  for (const auto& [name, scope_ms] : stages) out.push_back({name, scope_ms.second, r.call_census.scope(scope_ms.first)});
+  return out;
 }
 
 }  // namespace mvam::policy

@@ -18,7 +18,7 @@
 #include "memoryvam/core/seed.h"
 #include "memoryvam/memory/history_cache.h"
 #include "memoryvam/nn/attention.h"
-#include "memoryvam/train/flop_count.h"
+#include "memoryvam/core/op_census.h"
 #include "memoryvam/train/loop_options.h"
 #include "memoryvam/train/shard_windows.h"
 #include "memoryvam/train/step_profile.h"
@@ -210,7 +210,7 @@ StepFlops Stage1Task::count_step_flops(int64_t step) {
   WindowBatch b = data_.batch(windows, model_->memory_config.history, 0, model_->memory_config.gate.w_eos()).to(device_);
   auto text = text_.index_select(b.instruction_ids);
   StepFlops f;
-  f.forward = count_flops([&] { stage1_loss(*model_, b, text, options_, 0); });
+  f.forward = core::count_flops([&] { stage1_loss(*model_, b, text, options_, 0); });
   if (model_->memory_config.enabled()) {
     backbone::VideoConditioning cond{text.tokens, text.mask, {}, {}};
     if (model_->memory_config.in_backbone()) {
@@ -220,7 +220,7 @@ StepFlops Stage1Task::count_step_flops(int64_t step) {
       cond.memory_mask = G.mask;
     }
     torch::NoGradGuard no_grad;
-    f.feature_pass = count_flops([&] { model_->backbone->features(b.context, cond, std::nullopt, 0); });
+    f.feature_pass = core::count_flops([&] { model_->backbone->features(b.context, cond, std::nullopt, 0); });
   }
   f.step = 3.0 * (f.forward - f.feature_pass) + f.feature_pass;
   return f;

@@ -11,7 +11,7 @@
 
 #include "memoryvam/core/device.h"
 #include "memoryvam/core/error.h"
-#include "memoryvam/train/flop_count.h"
+#include "memoryvam/core/op_census.h"
 
 namespace mvam::train {
 
@@ -61,7 +61,7 @@ StepProfile profile_steps(TrainTask& task, GroupedOptimizer& optimizer, int64_t 
   p.steps = steps;
   // FLOPs of one forward, counted before the timed steps (the profiler would distort them).
   c10::Device device(c10::kCPU);
-  p.forward_gflop = count_flops([&] { device = task.compute_loss(0).loss.device(); }) / 1e9;
+  p.forward_gflop = core::count_flops([&] { device = task.compute_loss(0).loss.device(); }) / 1e9;
 
   std::vector<double> forward, backward, opt, total;
   std::map<std::string, std::vector<double>> components;

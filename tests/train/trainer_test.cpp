@@ -16,7 +16,6 @@
 #include "memoryvam/core/interrupt.h"
 #include "memoryvam/core/safetensors.h"
 #include "memoryvam/core/seed.h"
-#include "memoryvam/train/flop_count.h"
 #include "memoryvam/train/optimizer.h"
 #include "memoryvam/train/trainer.h"
 #include "support/fixture.h"
@@ -477,16 +476,6 @@ TEST(TrainDataParallel, AStopSignalOnOneRankStopsEveryRankAtTheSameCheckpoint) {
   });
   EXPECT_EQ(codes, (std::vector<int>{40, 41}));
   EXPECT_EQ(core::read_checkpoint_info(*latest_checkpoint(dir.path())).step, 3);
-}
-
-TEST(TrainFlopCount, CountsMatmulsByHand) {
-  // mm [64, 128] x [128, 32]: 2·64·128·32 FLOPs.
-  auto a = torch::randn({64, 128}), b = torch::randn({128, 32});
-  EXPECT_DOUBLE_EQ(count_flops([&] { torch::mm(a, b); }), 2.0 * 64 * 128 * 32);
-  // bmm [4, 8, 16] x [4, 16, 2]: 2·4·8·16·2. (libtorch 1.13's legacy profiler reports 0 FLOPs for conv2d, so
-  // counts of convolutional models are lower bounds; see flop_count.h.)
-  auto p = torch::randn({4, 8, 16}), q = torch::randn({4, 16, 2});
-  EXPECT_DOUBLE_EQ(count_flops([&] { torch::bmm(p, q); }), 2.0 * 4 * 8 * 16 * 2);
 }
 
 }  // namespace

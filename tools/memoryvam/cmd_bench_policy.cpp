@@ -37,7 +37,11 @@ void add_bench_policy_command(CLI::App& app) {
                                         {"postprocess", m.postprocess_ms}, {"total", m.total_ms}}},
                          {"p90_call_ms", r.p90_call_ms}, {"p99_call_ms", r.p99_call_ms}, {"median_call_cpu_ms", r.median_call_cpu_ms}, {"median_observe_ms", r.median_observe_ms},
                          {"ms_per_action", r.ms_per_action}, {"cpu_ms_per_action", r.cpu_ms_per_action}, {"episode_steps", r.episode_steps},
-                         {"episode_replans", r.episode_replans}};
+                         {"episode_replans", r.episode_replans},
+                         {"matmul_peak_gflops", r.matmul_peak_gflops}};
+      for (const auto& st : policy::policy_stage_figures(r))
+        out["census"][st.name] = {{"operators", st.work.ops}, {"gflop", st.work.flops / 1e9},
+                                  {"operand_mb", st.work.bytes / 1e6}, {"gflops_per_s", st.gflops()}};
       std::printf("%s\n", out.dump(2).c_str());
       return;
     }
@@ -48,6 +52,12 @@ void add_bench_policy_command(CLI::App& app) {
                 "action %.2f | gate %.2f | postprocess %.2f | total %.2f (p90 %.2f, p99 %.2f; CPU time %.2f)\n",
                 m.preprocess_ms, m.frame_encoder_ms, m.memory_ms, m.backbone_ms, m.action_ms, m.gate_ms,
                 m.postprocess_ms, m.total_ms, r.p90_call_ms, r.p99_call_ms, r.median_call_cpu_ms);
+    std::printf("one call's work by stage (operators called, FLOPs of its matrix products and convolutions, their "
+                "operand bytes; rate over the stage's median time; matmul peak here %.1f GFLOP/s):\n",
+                r.matmul_peak_gflops);
+    for (const auto& st : policy::policy_stage_figures(r))
+      std::printf("  %-14s %7.2f ms %6lld operators %8.4f GFLOP %7.1f GFLOP/s %8.2f MB\n", st.name.c_str(), st.ms,
+                  static_cast<long long>(st.work.ops), st.work.flops / 1e9, st.gflops(), st.work.bytes / 1e6);
     std::printf("chunked episode: %lld steps, %lld replans (H_a = %lld, replan every %lld), observe-only step %.2f ms, "
                 "%.2f ms per executed action (CPU time %.2f)\n",
                 static_cast<long long>(r.episode_steps), static_cast<long long>(r.episode_replans),

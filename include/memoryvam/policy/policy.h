@@ -27,6 +27,15 @@
 
 namespace mvam::policy {
 
+/// RecordFunction user scopes of a call's stages, one per StageTiming field (core/op_census.h counts by them).
+inline constexpr const char* kScopePreprocess = "mvam::policy::preprocess";
+inline constexpr const char* kScopeFrameEncoder = "mvam::policy::frame_encoder";
+inline constexpr const char* kScopeMemory = "mvam::policy::memory";
+inline constexpr const char* kScopeBackbone = "mvam::policy::backbone";
+inline constexpr const char* kScopeAction = "mvam::policy::action";
+inline constexpr const char* kScopeGate = "mvam::policy::gate";
+inline constexpr const char* kScopePostprocess = "mvam::policy::postprocess";
+
 /// Milliseconds spent in each stage of one call (wall clock, whole batch).
 struct StageTiming {
   double preprocess_ms = 0, frame_encoder_ms = 0, memory_ms = 0, backbone_ms = 0, action_ms = 0, gate_ms = 0,

@@ -5,8 +5,10 @@
 // Cue Gate held shut, on synthetic plain-tensor observations.
 #include <cstdint>
 #include <string>
+#include <vector>
 
 #include "memoryvam/core/config.h"
+#include "memoryvam/core/op_census.h"
 #include "memoryvam/policy/policy.h"
 
 namespace mvam::policy {
@@ -42,7 +44,22 @@ struct PolicyBenchResult {
   /// Process CPU time of the chunked episode per executed action.
   double cpu_ms_per_action = 0;
   int64_t episode_steps = 0, episode_replans = 0;
+  /// What one more infer() call (untimed) asked of the machine, by stage scope (kScope* of policy.h).
+  core::OpCensus call_census;
+  /// The machine's matmul rate with the same threads (core/matmul_peak.h), the yardstick for the stages' rates.
+  double matmul_peak_gflops = 0;
 };
+
+/// One stage of a call as the benchmark reports it: its median time and what it asked of the machine.
+struct PolicyStageFigures {
+  std::string name;   ///< "frame encoder", "backbone", …
+  double ms = 0;      ///< median over the timed calls
+  core::OpTally work; ///< from the census call
+  double gflops() const { return ms > 0 ? work.flops / ms / 1e6 : 0.0; }
+};
+
+/// The stages of `r` in call order, with their figures.
+std::vector<PolicyStageFigures> policy_stage_figures(const PolicyBenchResult& r);
 
 PolicyBenchResult bench_policy(const core::Config& cfg, const PolicyBenchOptions& options = {});
 

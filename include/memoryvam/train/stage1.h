@@ -43,7 +43,7 @@ namespace mvam::train {
 struct RunBudget {
   int64_t max_steps = 0;
   double minutes = 0.0;
-  /// Count the FLOPs of one training step of each phase (train/flop_count.h) and report them.
+  /// Count the FLOPs of one training step of each phase (core/op_census.h) and report them.
   bool count_flops = false;
   /// The ranks of a data-parallel run (null: this process alone); batch sizes are per rank.
   std::shared_ptr<dist::ProcessGroup> group;

@@ -32,7 +32,7 @@ struct StepProfile {
   double forward_ms = 0, backward_ms = 0, optimizer_ms = 0, step_ms = 0;
   /// Median forward milliseconds per component scope; "other" is the forward time outside every scope.
   std::map<std::string, double> components;
-  /// FLOPs of one forward (train/flop_count.h) and their rate over the median forward time.
+  /// FLOPs of one forward (core/op_census.h) and their rate over the median forward time.
   double forward_gflop = 0, forward_gflops = 0;
 };
 
