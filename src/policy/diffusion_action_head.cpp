@@ -100,32 +100,60 @@ at::Tensor AdaLNDecoderLayerImpl::forward(const at::Tensor& x, const at::Tensor&
                                           const at::Tensor& mask) {
   check_shape(x, {-1, -1, dim}, "decoder layer input [B, H_a, D]");
   check_shape(cond, {x.size(0), dim}, "decoder layer condition [B, D]");
-  return forward_modulated(x, modulation(cond), context, mask);
+  return forward_modulated(x, modulate(cond), context, mask);
 }
 
-at::Tensor AdaLNDecoderLayerImpl::forward_modulated(const at::Tensor& x, const std::vector<at::Tensor>& m,
+LayerModulation AdaLNDecoderLayerImpl::modulate(const at::Tensor& cond) {
+  // Chunks: shift, scale, gate for self-attention, cross-attention, FFN.
+  const std::vector<at::Tensor> m = modulation(cond);
+  LayerModulation out;
+  for (size_t k = 0; k < 3; ++k) {
+    out.shift[k] = m[3 * k].unsqueeze(1);
+    out.scale1[k] = 1 + m[3 * k + 1].unsqueeze(1);
+    out.gate[k] = m[3 * k + 2].unsqueeze(1);
+  }
+  return out;
+}
+
+at::Tensor AdaLNDecoderLayerImpl::forward_modulated(const at::Tensor& x, const LayerModulation& m,
                                                     const nn::KeyValue& context, const at::Tensor& mask) {
   check_shape(x, {-1, -1, dim}, "decoder layer input [B, H_a, D]");
-  if (m.size() != 9) throw Error("decoder layer: expected 9 modulation chunks, got " + std::to_string(m.size()));
-  for (const auto& t : m)
-    if (t.dim() != 2 || t.size(1) != dim || (t.size(0) != x.size(0) && t.size(0) != 1))
-      throw Error("decoder layer modulation: shape " + c10::str(t.sizes()) + ", expected [B, D] or [1, D], D = " +
-                  std::to_string(dim));
-  // m: shift, scale, gate for self-attention, cross-attention, FFN.
-  auto gate = [](const at::Tensor& g) { return g.unsqueeze(1); };
-  at::Tensor h = x + gate(m[2]) * self_attn(nn::modulate(layer_norm_plain(x), m[0], m[1]));
-  h = h + gate(m[5]) * cross->attend(nn::modulate(layer_norm_plain(h), m[3], m[4]), context, mask);
-  return h + gate(m[8]) * ffn(nn::modulate(layer_norm_plain(h), m[6], m[7]));
+  for (size_t k = 0; k < 3; ++k)
+    for (const at::Tensor* t : {&m.shift[k], &m.scale1[k], &m.gate[k]})
+      if (t->dim() != 3 || t->size(1) != 1 || t->size(2) != dim || (t->size(0) != x.size(0) && t->size(0) != 1))
+        throw Error("decoder layer modulation: shape " + c10::str(t->sizes()) + ", expected [B, 1, D] or [1, 1, D], D = " +
+                    std::to_string(dim));
+  // adaLN: LayerNorm without affine parameters, then ·(1 + scale) + shift; the sub-block's output gated.
+  auto normed = [&](const at::Tensor& h, size_t k) { return layer_norm_plain(h) * m.scale1[k] + m.shift[k]; };
+  at::Tensor h = x + m.gate[0] * self_attn(normed(x, 0));
+  h = h + m.gate[1] * cross->attend(normed(h, 1), context, mask);
+  return h + m.gate[2] * ffn(normed(h, 2));
 }
 
-std::vector<std::vector<at::Tensor>> modulation_rows(const std::vector<std::vector<at::Tensor>>& all, int64_t start,
-                                                     int64_t length) {
-  std::vector<std::vector<at::Tensor>> rows;
-  for (const auto& layer : all) {
-    rows.emplace_back();
-    for (const auto& chunk : layer) rows.back().push_back(chunk.narrow(0, start, length));
+std::vector<LayerModulation> LayerModulation::split_rows(int64_t rows) const {
+  std::vector<LayerModulation> out;
+  auto split = [&](const at::Tensor& t, std::array<at::Tensor, 3> LayerModulation::*field, size_t k) {
+    const std::vector<at::Tensor> parts = t.split(rows, 0);
+    if (out.empty()) out.resize(parts.size());
+    for (size_t i = 0; i < parts.size(); ++i) (out[i].*field)[k] = parts[i];
+  };
+  for (size_t k = 0; k < 3; ++k) {
+    split(shift[k], &LayerModulation::shift, k);
+    split(scale1[k], &LayerModulation::scale1, k);
+    split(gate[k], &LayerModulation::gate, k);
   }
-  return rows;
+  return out;
+}
+
+std::vector<std::vector<LayerModulation>> split_modulation_rows(const std::vector<LayerModulation>& all,
+                                                                int64_t rows) {
+  std::vector<std::vector<LayerModulation>> blocks;
+  for (const LayerModulation& layer : all) {
+    const std::vector<LayerModulation> parts = layer.split_rows(rows);
+    if (blocks.empty()) blocks.resize(parts.size());
+    for (size_t i = 0; i < parts.size(); ++i) blocks[i].push_back(parts[i]);
+  }
+  return blocks;
 }
 
 DiffusionActionHeadImpl::DiffusionActionHeadImpl(const DiffusionActionHeadOptions& options_) : options(options_) {
@@ -213,16 +241,15 @@ at::Tensor DiffusionActionHeadImpl::network(const at::Tensor& x_in, const at::Te
   return network_modulated(x_in, modulations(c_noise), ctx);
 }
 
-std::vector<std::vector<at::Tensor>> DiffusionActionHeadImpl::modulations(const at::Tensor& c_noise) {
+std::vector<LayerModulation> DiffusionActionHeadImpl::modulations(const at::Tensor& c_noise) {
   check_dim(c_noise, 1, "action head c_noise [n]");
   const at::Tensor cond = noise_embedding(c_noise * kNoiseEmbeddingScale);  // [n, D]
-  std::vector<std::vector<at::Tensor>> m;
-  for (const auto& layer : *decoder) m.push_back(layer->as<AdaLNDecoderLayer>()->modulation(cond));
+  std::vector<LayerModulation> m;
+  for (const auto& layer : *decoder) m.push_back(layer->as<AdaLNDecoderLayer>()->modulate(cond));
   return m;
 }
 
-at::Tensor DiffusionActionHeadImpl::network_modulated(const at::Tensor& x_in,
-                                                      const std::vector<std::vector<at::Tensor>>& m,
+at::Tensor DiffusionActionHeadImpl::network_modulated(const at::Tensor& x_in, const std::vector<LayerModulation>& m,
                                                       const EncodedContext& ctx) {
   check_shape(x_in, {-1, options.horizon(), options.action_dim()}, "action head input [B, H_a, d_a]");
   if (ctx.kv.size() != decoder->size() || m.size() != decoder->size())
@@ -235,16 +262,10 @@ at::Tensor DiffusionActionHeadImpl::network_modulated(const at::Tensor& x_in,
 
 at::Tensor DiffusionActionHeadImpl::denoise(const at::Tensor& x, const at::Tensor& sigma, const EncodedContext& ctx) {
   check_shape(sigma, {x.size(0)}, "action head sigma [B]");
-  const auto c = diffusion::EdmPreconditioning(options.sigma_data()).coefficients(sigma.to(x.dtype()));
-  return denoise_modulated(x, sigma, modulations(c.noise), ctx);
-}
-
-at::Tensor DiffusionActionHeadImpl::denoise_modulated(const at::Tensor& x, const at::Tensor& sigma,
-                                                      const std::vector<std::vector<at::Tensor>>& m,
-                                                      const EncodedContext& ctx) {
   const diffusion::EdmPreconditioning pre(options.sigma_data());
-  const auto c = pre.coefficients(sigma.to(x.dtype()));
-  return pre.combine(x, network_modulated(diffusion::expand_like(c.in, x) * x, m, ctx), sigma.to(x.dtype()));
+  const at::Tensor s = sigma.to(x.dtype());
+  const auto c = pre.coefficients(s);
+  return pre.combine(x, network_modulated(diffusion::expand_like(c.in, x) * x, modulations(c.noise), ctx), s);
 }
 
 ActionLoss DiffusionActionHeadImpl::loss(const at::Tensor& clean, const ActionCondition& cond,
@@ -276,14 +297,17 @@ at::Tensor DiffusionActionHeadImpl::sample_from(const ActionCondition& cond, con
   const at::Tensor sigmas = diffusion::exponential_sigmas(options.num_steps(), options.sigma_min(), options.sigma_max());
   const auto s = sigmas.accessor<float, 1>();
   at::Tensor x = noise.to(cond.language.device()) * s[0];
-  // Every row shares σ at a step, so the noise conditioning of all steps is one batched pass ([steps, D] per
-  // modulation chunk) instead of an embedding and a modulation GEMM per step and layer; step i reads row i.
+  // Every row shares σ at a step, so the preconditioning of all steps is one pass over the σs, read back as
+  // numbers (x·c_in then costs one operator), and the noise conditioning of all steps is one batched pass ([steps,
+  // 1, D] per modulation tensor) instead of an embedding and a modulation GEMM per step and layer; step i reads
+  // block i. Equal bit for bit to denoise() with each step's σ as a [B] tensor and its own modulations.
   const int64_t steps = sigmas.size(0) - 1;
-  const auto all = modulations(
-      diffusion::EdmPreconditioning(options.sigma_data()).coefficients(sigmas.narrow(0, 0, steps).to(x.device())).noise);
+  const auto c = diffusion::EdmPreconditioning(options.sigma_data()).coefficients(sigmas.narrow(0, 0, steps));
+  const auto c_in = c.in.accessor<float, 1>(), c_skip = c.skip.accessor<float, 1>(), c_out = c.out.accessor<float, 1>();
+  const auto per_step = split_modulation_rows(modulations(c.noise.to(x.device())), 1);
   for (int64_t i = 0; i < steps; ++i) {
-    const at::Tensor sigma = torch::full({x.size(0)}, s[i], x.options());
-    x = diffusion::ddim_step(x, denoise_modulated(x, sigma, modulation_rows(all, i, 1), ctx), s[i], s[i + 1]);
+    const at::Tensor denoised = x * c_skip[i] + network_modulated(x * c_in[i], per_step[i], ctx) * c_out[i];
+    x = diffusion::ddim_step(x, denoised, s[i], s[i + 1]);
   }
   return x;
 }

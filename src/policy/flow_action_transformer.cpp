@@ -112,13 +112,13 @@ at::Tensor FlowActionTransformerImpl::velocity(const at::Tensor& x_t, const at::
   check_shape(x_t, {-1, options.horizon(), options.action_dim()}, "flow action transformer x_t [B, H_a, d_a]");
   check_shape(t, {x_t.size(0)}, "flow action transformer t [B]");
   const at::Tensor cond = time_embedding(t * kTimeEmbeddingScale) + ctx.static_cond;
-  std::vector<std::vector<at::Tensor>> m;
-  for (int64_t n = 0; n < options.num_layers(); ++n) m.push_back(layers[n]->as<AdaLNDecoderLayer>()->modulation(cond));
+  std::vector<LayerModulation> m;
+  for (int64_t n = 0; n < options.num_layers(); ++n) m.push_back(layers[n]->as<AdaLNDecoderLayer>()->modulate(cond));
   return velocity_modulated(x_t, m, ctx);
 }
 
 at::Tensor FlowActionTransformerImpl::velocity_modulated(const at::Tensor& x_t,
-                                                         const std::vector<std::vector<at::Tensor>>& m,
+                                                         const std::vector<LayerModulation>& m,
                                                          const LayerContexts& ctx) {
   check_shape(x_t, {-1, options.horizon(), options.action_dim()}, "flow action transformer x_t [B, H_a, d_a]");
   if (static_cast<int64_t>(m.size()) != options.num_layers())
@@ -165,13 +165,14 @@ at::Tensor FlowActionTransformerImpl::sample_from(const FlowCondition& cond, con
       (1.0 - torch::arange(N, torch::kDouble) / static_cast<double>(N)).to(ctx.static_cond.options());
   const at::Tensor cond_all = (time_embedding(times * kTimeEmbeddingScale).unsqueeze(1) + ctx.static_cond.unsqueeze(0))
                                   .reshape({N * B, -1});
-  std::vector<std::vector<at::Tensor>> all;
-  for (int64_t n = 0; n < options.num_layers(); ++n) all.push_back(layers[n]->as<AdaLNDecoderLayer>()->modulation(cond_all));
+  std::vector<LayerModulation> all;
+  for (int64_t n = 0; n < options.num_layers(); ++n) all.push_back(layers[n]->as<AdaLNDecoderLayer>()->modulate(cond_all));
+  const auto per_step = split_modulation_rows(all, B);
   int64_t step = 0;
   return diffusion::sample_flow_euler(
       [&](const at::Tensor& x, const at::Tensor&) {
         if (step >= N) throw Error("flow action transformer: the sampler took more than num_steps steps");
-        return velocity_modulated(x, modulation_rows(all, B * step++, B), ctx);
+        return velocity_modulated(x, per_step[step++], ctx);
       },
       noise.to(cond.language.device()), N);
 }

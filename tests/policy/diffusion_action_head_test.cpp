@@ -206,6 +206,39 @@ TEST(DiffusionActionHead, NoiseSamplesEqualTheLossOnRepeatedRows) {
   EXPECT_THROW(head->loss(actions, cond, g1, 0), Error);
 }
 
+TEST(AdaLNDecoderLayer, ModulationOfManyStepsSplitsIntoEachStepsOwn) {
+  // The sampler modulates every step in one pass and splits the rows: each block is its rows of that pass, and
+  // equals the block's own pass (a GEMM over fewer rows may round differently, hence the tolerance); forward()
+  // is forward_modulated() on the block's own pass.
+  AdaLNDecoderLayer layer(16, 12, 2, 8, 2);
+  randomise(*layer, 3);
+  torch::NoGradGuard no_grad;
+  const at::Tensor cond = torch::randn({3 * 2, 16});  // 3 steps × 2 rows
+  const LayerModulation all = layer->modulate(cond);
+  const std::vector<LayerModulation> blocks = all.split_rows(2);
+  ASSERT_EQ(blocks.size(), 3u);
+  const at::Tensor x = torch::randn({2, 5, 16}), ctx = torch::randn({2, 4, 12});
+  const at::Tensor mask = torch::tensor({1, 1, 0, 1, 1, 1, 1, 0}, torch::kBool).view({2, 4});
+  const nn::KeyValue kv = layer->cross->project_kv(ctx);
+  for (int64_t i = 0; i < 3; ++i) {
+    const LayerModulation own = layer->modulate(cond.narrow(0, 2 * i, 2));
+    for (size_t k = 0; k < 3; ++k) {
+      EXPECT_EQ(blocks[i].shift[k].sizes(), (at::IntArrayRef{2, 1, 16}));
+      EXPECT_TRUE(torch::equal(blocks[i].shift[k], all.shift[k].narrow(0, 2 * i, 2)));
+      EXPECT_TRUE(torch::equal(blocks[i].scale1[k], all.scale1[k].narrow(0, 2 * i, 2)));
+      EXPECT_TRUE(torch::equal(blocks[i].gate[k], all.gate[k].narrow(0, 2 * i, 2)));
+      EXPECT_TRUE(test::all_close(blocks[i].shift[k], own.shift[k], 1e-6, 1e-6));
+      EXPECT_TRUE(test::all_close(blocks[i].scale1[k], own.scale1[k], 1e-6, 1e-6));
+      EXPECT_TRUE(test::all_close(blocks[i].gate[k], own.gate[k], 1e-6, 1e-6));
+    }
+    const at::Tensor y = layer->forward(x, cond.narrow(0, 2 * i, 2), kv, mask);
+    EXPECT_TRUE(torch::equal(layer->forward_modulated(x, own, kv, mask), y));
+    EXPECT_TRUE(test::all_close(layer->forward_modulated(x, blocks[i], kv, mask), y, 1e-5, 1e-5));
+  }
+  // A modulation for another batch size is refused by name.
+  EXPECT_THROW(layer->forward_modulated(torch::randn({3, 5, 16}), blocks[0], kv, mask), Error);
+}
+
 TEST(DiffusionActionHead, BatchedStepConditioningEqualsDenoisingStepByStep) {
   // sample_from computes every step's adaLN modulation in one pass; the reference runs denoise() per step.
   DiffusionActionHead head(tiny_head_options().num_dec_layers(2).num_steps(6));

@@ -14,6 +14,7 @@
 //   D(x; σ) = c_skip(σ)·x + c_out(σ)·F(c_in(σ)·x, c_noise(σ)).
 // The EDM coefficients, the log-logistic σ density, the exponential schedule and the DDIM update are the
 // diffusion area's (memoryvam/diffusion/{edm,sampling}.h).
+#include <array>
 #include <cstdint>
 #include <vector>
 
@@ -115,6 +116,16 @@ class ContextEncoderLayerImpl : public torch::nn::Cloneable<ContextEncoderLayerI
 };
 TORCH_MODULE(ContextEncoderLayer);
 
+/// One decoder layer's adaLN modulation in the form the layer applies it: for its self-attention, cross-attention
+/// and FFN sub-blocks, shift, 1 + scale and gate, each [n, 1, D] (n = B, or 1 shared by every row), so that a
+/// sub-block's modulation is one multiply and one add whatever computed it.
+struct LayerModulation {
+  std::array<at::Tensor, 3> shift, scale1, gate;
+  /// Consecutive blocks of `rows` rows, in order (one per sampling step when every step's modulation was computed
+  /// in one pass, [steps·rows, 1, D]): one split per tensor instead of a slice per tensor and step.
+  std::vector<LayerModulation> split_rows(int64_t rows) const;
+};
+
 /// Decoder block: adaLN-Zero(cond) self-attention, cross-attention to a context, FFN.
 /// Also used by the flow action transformer (its context differs per layer).
 class AdaLNDecoderLayerImpl : public torch::nn::Cloneable<AdaLNDecoderLayerImpl> {
@@ -124,8 +135,10 @@ class AdaLNDecoderLayerImpl : public torch::nn::Cloneable<AdaLNDecoderLayerImpl>
   /// x [B, H_a, D], cond [B, D], context K/V from cross->project_kv([B, M, Dc]), mask [B, M] → [B, H_a, D].
   at::Tensor forward(const at::Tensor& x, const at::Tensor& cond, const nn::KeyValue& context,
                      const at::Tensor& mask);
-  /// The same with modulation(cond) already computed: 9 chunks of [B, D], or of [1, D] shared by every row.
-  at::Tensor forward_modulated(const at::Tensor& x, const std::vector<at::Tensor>& m, const nn::KeyValue& context,
+  /// The modulation of conditions cond [n, D].
+  LayerModulation modulate(const at::Tensor& cond);
+  /// forward() with the modulation already computed (n = B, or 1 shared by every row).
+  at::Tensor forward_modulated(const at::Tensor& x, const LayerModulation& m, const nn::KeyValue& context,
                                const at::Tensor& mask);
 
   int64_t dim, context_dim, num_heads, head_dim, ffn_mult;
@@ -135,10 +148,10 @@ class AdaLNDecoderLayerImpl : public torch::nn::Cloneable<AdaLNDecoderLayerImpl>
 };
 TORCH_MODULE(AdaLNDecoderLayer);
 
-/// Rows start .. start + length − 1 of every chunk of per-layer modulations ([layer][chunk] of [n, D]): one
-/// sampling step's share of modulations computed for all steps at once.
-std::vector<std::vector<at::Tensor>> modulation_rows(const std::vector<std::vector<at::Tensor>>& all, int64_t start,
-                                                     int64_t length);
+/// Per-layer modulations computed for `blocks` blocks of rows at once ([layer] of [blocks·rows, 1, D]) cut into
+/// the blocks: [block][layer].
+std::vector<std::vector<LayerModulation>> split_modulation_rows(const std::vector<LayerModulation>& all,
+                                                                int64_t rows);
 
 class DiffusionActionHeadImpl : public torch::nn::Cloneable<DiffusionActionHeadImpl> {
  public:
@@ -151,13 +164,11 @@ class DiffusionActionHeadImpl : public torch::nn::Cloneable<DiffusionActionHeadI
   at::Tensor network(const at::Tensor& x_in, const at::Tensor& c_noise, const EncodedContext& ctx);
   /// The preconditioned denoiser D(x; σ): x [B, H_a, d_a], sigma [B] → [B, H_a, d_a].
   at::Tensor denoise(const at::Tensor& x, const at::Tensor& sigma, const EncodedContext& ctx);
-  /// Every decoder layer's adaLN modulation for noise levels c_noise [n]: [layer][chunk] of [n, D].
-  std::vector<std::vector<at::Tensor>> modulations(const at::Tensor& c_noise);
-  /// network() and denoise() with the modulations given (chunks [B, D] or [1, D]).
-  at::Tensor network_modulated(const at::Tensor& x_in, const std::vector<std::vector<at::Tensor>>& m,
+  /// Every decoder layer's adaLN modulation for noise levels c_noise [n]: [layer] of [n, 1, D] tensors.
+  std::vector<LayerModulation> modulations(const at::Tensor& c_noise);
+  /// network() with the modulations given (n = B, or 1 shared by every row).
+  at::Tensor network_modulated(const at::Tensor& x_in, const std::vector<LayerModulation>& m,
                                const EncodedContext& ctx);
-  at::Tensor denoise_modulated(const at::Tensor& x, const at::Tensor& sigma,
-                               const std::vector<std::vector<at::Tensor>>& m, const EncodedContext& ctx);
   /// EDM training loss on clean (normalised) actions [B, H_a, d_a] with σ ~ truncated log-logistic. The context
   /// is encoded once and each chunk is noised noise_samples times (σ and ε per copy; ActionLoss::sigma is
   /// [B·noise_samples], copies of a chunk adjacent).

@@ -83,8 +83,8 @@ class FlowActionTransformerImpl : public torch::nn::Cloneable<FlowActionTransfor
   LayerContexts prepare(const FlowCondition& cond);
   /// Velocity v(x_t, t): x_t [B, H_a, d_a], t [B] in [0, 1] → [B, H_a, d_a].
   at::Tensor velocity(const at::Tensor& x_t, const at::Tensor& t, const LayerContexts& ctx);
-  /// velocity() with every layer's adaLN modulation given: [layer][chunk] of [B, D].
-  at::Tensor velocity_modulated(const at::Tensor& x_t, const std::vector<std::vector<at::Tensor>>& m,
+  /// velocity() with every layer's adaLN modulation given (AdaLNDecoderLayer::modulate, n = B).
+  at::Tensor velocity_modulated(const at::Tensor& x_t, const std::vector<LayerModulation>& m,
                                 const LayerContexts& ctx);
   /// Flow-matching loss on clean (normalised) actions [B, H_a, d_a] (diffusion/rectified_flow.h convention:
   /// x_t = (1 − t)·a + t·ε, target ε − a), t drawn as time_sampling says.
