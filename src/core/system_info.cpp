@@ -1,6 +1,8 @@
 #include "memoryvam/core/system_info.h"
 
 #include <dlfcn.h>
+
+#include <cstdlib>
 #include <link.h>
 
 #include <filesystem>
@@ -46,6 +48,9 @@ static BlasInfo detect_blas(std::vector<std::string>* candidates) {
     b.vendor = "OpenBLAS";
     b.details = cfg();
     if (auto th = reinterpret_cast<ThreadsFn>(dlsym(RTLD_DEFAULT, "openblas_get_num_threads"))) b.threads = th();
+    // The kernels decide its speed: a DYNAMIC_ARCH build picks them for the CPU unless OPENBLAS_CORETYPE names them.
+    if (auto core = reinterpret_cast<ConfigFn>(dlsym(RTLD_DEFAULT, "openblas_get_corename"))) b.kernels = core();
+    if (const char* forced = std::getenv("OPENBLAS_CORETYPE"); forced && *forced) b.kernels_env = forced;
   } else if (dlsym(RTLD_DEFAULT, "mkl_get_max_threads")) {
     b.vendor = "MKL";
   } else if (dlsym(RTLD_DEFAULT, "bli_info_get_version_str")) {

@@ -121,6 +121,10 @@ TEST(SystemInfo, FindsAnOptimisedBlas) {
   EXPECT_FALSE(s.torch_version.empty());
   EXPECT_EQ(s.blas.vendor, "OpenBLAS") << "loaded: " << s.blas.library << " (run scripts/setup.sh)";
   EXPECT_GT(s.intra_op_threads, 0);
+  // Its kernel family, and whether the environment chose it.
+  EXPECT_FALSE(s.blas.kernels.empty());
+  const char* forced = std::getenv("OPENBLAS_CORETYPE");
+  EXPECT_EQ(s.blas.kernels_env, forced ? forced : "");
 }
 
 TEST(SystemInfo, SetsTheBlasThreadCount) {

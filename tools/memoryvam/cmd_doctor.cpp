@@ -29,6 +29,10 @@ void add_doctor_command(CLI::App& app) {
     row("libtorch", s.torch_version);
     row("BLAS", s.blas.vendor + (s.blas.library.empty() ? "" : " (" + s.blas.library + ")"));
     if (!s.blas.details.empty()) row("BLAS config", s.blas.details);
+    if (!s.blas.kernels.empty())
+      row("BLAS kernels", s.blas.kernels + (s.blas.kernels_env.empty()
+                                                ? " (OpenBLAS's choice for this CPU)"
+                                                : " (OPENBLAS_CORETYPE=" + s.blas.kernels_env + " chose them)"));
     if (s.blas.threads) row("BLAS threads", std::to_string(s.blas.threads));
     row("torch threads", fmt::format("intra-op {}, inter-op {}", s.intra_op_threads, s.inter_op_threads));
     const auto peak = core::measure_matmul_peak();

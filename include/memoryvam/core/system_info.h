@@ -10,6 +10,8 @@ struct BlasInfo {
   std::string library;      ///< resolved path of the loaded BLAS shared object ("" if none found)
   std::string vendor;       ///< "OpenBLAS", "reference", "MKL", "BLIS" or "unknown"
   std::string details;      ///< e.g. OpenBLAS's config string
+  std::string kernels;      ///< OpenBLAS's kernel family in use, e.g. "Haswell" ("" for other libraries)
+  std::string kernels_env;  ///< OPENBLAS_CORETYPE when the environment sets it (it then chose `kernels`)
   int threads = 0;          ///< BLAS threads where the library reports them
   bool is_reference() const { return vendor == "reference"; }
 };
