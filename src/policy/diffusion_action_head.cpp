@@ -300,7 +300,8 @@ at::Tensor DiffusionActionHeadImpl::sample_from(const ActionCondition& cond, con
   // Every row shares σ at a step, so the preconditioning of all steps is one pass over the σs, read back as
   // numbers (x·c_in then costs one operator), and the noise conditioning of all steps is one batched pass ([steps,
   // 1, D] per modulation tensor) instead of an embedding and a modulation GEMM per step and layer; step i reads
-  // block i. Equal bit for bit to denoise() with each step's σ as a [B] tensor and its own modulations.
+  // block i. The preconditioning is denoise()'s bit for bit; the batched modulations equal per-step ones up to a
+  // GEMM's rounding over fewer rows (tested).
   const int64_t steps = sigmas.size(0) - 1;
   const auto c = diffusion::EdmPreconditioning(options.sigma_data()).coefficients(sigmas.narrow(0, 0, steps));
   const auto c_in = c.in.accessor<float, 1>(), c_skip = c.skip.accessor<float, 1>(), c_out = c.out.accessor<float, 1>();

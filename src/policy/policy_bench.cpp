@@ -121,13 +121,20 @@ PolicyBenchResult bench_policy(const core::Config& cfg, const PolicyBenchOptions
 
 std::vector<PolicyStageFigures> policy_stage_figures(const PolicyBenchResult& r) {
   const StageTiming& m = r.median_call;
-  const std::pair<const char*, std::pair<const char*, double>> stages[] = {
-      {"preprocess", {kScopePreprocess, m.preprocess_ms}}, {"frame encoder", {kScopeFrameEncoder, m.frame_encoder_ms}},
-      {"memory", {kScopeMemory, m.memory_ms}},             {"backbone", {kScopeBackbone, m.backbone_ms}},
-      {"action", {kScopeAction, m.action_ms}},             {"gate", {kScopeGate, m.gate_ms}},
-      {"postprocess", {kScopePostprocess, m.postprocess_ms}}};
+  struct Row {
+    const char* name;
+    const char* scope;
+    double ms;
+  };
+  const Row rows[] = {{"preprocess", kScopePreprocess, m.preprocess_ms},
+                      {"frame encoder", kScopeFrameEncoder, m.frame_encoder_ms},
+                      {"memory", kScopeMemory, m.memory_ms},
+                      {"backbone", kScopeBackbone, m.backbone_ms},
+                      {"action", kScopeAction, m.action_ms},
+                      {"gate", kScopeGate, m.gate_ms},
+                      {"postprocess", kScopePostprocess, m.postprocess_ms}};
   std::vector<PolicyStageFigures> out;
-  for (const auto& [name, scope_ms] : stages) out.push_back({name, scope_ms.second, r.call_census.scope(scope_ms.first)});
+  for (const Row& row : rows) out.push_back({row.name, row.ms, r.call_census.scope(row.scope)});
   return out;
 }
 
