@@ -48,7 +48,7 @@ EdmSampler parse_edm_sampler(const std::string& name, const std::string& what) {
 
 at::Tensor sample_edm(const Denoiser& denoiser, const at::Tensor& x_init, const at::Tensor& sigmas, EdmSampler sampler) {
   check_dim(sigmas, 1, "sampler sigmas");
-  const auto s = sigmas.to(torch::kDouble).contiguous();
+  const auto s = sigmas.to(torch::kCPU, torch::kDouble).contiguous();
   const double* sv = s.data_ptr<double>();
   const int64_t n = s.numel() - 1;
   const int64_t b = x_init.size(0);

@@ -252,7 +252,8 @@ HistoryBatch StreamingRecap::history() const {
 RecapOutput StreamingRecap::memory() {
   torch::NoGradGuard no_grad;
   const auto& o = recap_->options;
-  if (filled_ == 0) return RecapOutput::none(std::max<int64_t>(batch_, 1), o.num_queries(), o.dim());
+  if (filled_ == 0)
+    return RecapOutput::none(std::max<int64_t>(batch_, 1), o.num_queries(), o.dim(), recap_->latents.options());
   // The shuffled control re-assigns every frame's slot, so it recomputes from the stored embeddings.
   if (o.shuffle_history()) return recap_->forward(history());
   // Every held slot is valid, so no mask is needed: attend over the filled prefix of the buffers.

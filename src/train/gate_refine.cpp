@@ -86,7 +86,7 @@ std::map<std::string, double> gate_success(const GateRollouts& data, const at::T
   const int64_t n = data.size(), E = static_cast<int64_t>(data.episodes.size());
   if (q.dim() != 1 || q.size(0) != n) throw Error("gate_success: q must be [N] with one value per row");
   if (static_cast<int64_t>(use_episode.size()) != E) throw Error("gate_success: use_episode must have one entry per episode");
-  const at::Tensor qc = q.to(torch::kFloat).contiguous();
+  const at::Tensor qc = q.to(torch::kCPU, torch::kFloat).contiguous();  // read on the host
   const float* qp = qc.data_ptr<float>();
   // Rows are in time order within an episode: the first one at or above τ is where the gate stops it.
   std::vector<int> verdict(E, -1);  // -1: not stopped yet; 0/1: stopped there, failed / succeeded

@@ -1,5 +1,6 @@
 // Autoencoder, embedding cache, Stage 1 and Stage 2 on the tiny preset and a synthetic two-task dataset.
 #include <algorithm>
+#include <cmath>
 #include <csignal>
 #include <filesystem>
 #include <fstream>
@@ -7,6 +8,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include <torch/cuda.h>
 #include <torch/torch.h>
 
 #include "memoryvam/backbone/frame_encoder.h"
@@ -386,6 +388,78 @@ TEST_F(TrainStages, Stage2FreezesTheBackboneAndServesAPolicy) {
   auto a = p.infer(obs, "move the block down");
   EXPECT_EQ(a.actions.sizes(), (at::IntArrayRef{8, 7}));
   EXPECT_THROW(p.infer(obs, "juggle"), mvam::Error);
+}
+
+// The stages on run.device: every device this machine has trains like the CPU from the same draws (they are made on
+// the CPU generator and moved), and the checkpoint it writes serves on the CPU and on that device. Without CUDA
+// only the CPU runs, which checks the test's own plumbing; scripts/gpu_check.sh runs the rest where CUDA exists.
+// Tolerance: a GPU's convolutions may use TF32 (cuDNN's default), so 4 + 4 steps agree to about 1e-3.
+TEST_F(TrainStages, StagesTrainOnTheRunDeviceLikeOnTheCpu) {
+  std::vector<std::string> devices{"cpu"};
+  if (torch::cuda::is_available()) devices.push_back("cuda");
+  auto expect_close = [](const std::vector<double>& got, const std::vector<double>& want, const char* what) {
+    ASSERT_EQ(got.size(), want.size()) << what;
+    for (size_t i = 0; i < got.size(); ++i)
+      EXPECT_NEAR(got[i], want[i], 1e-2 * std::max(1.0, std::abs(want[i]))) << what << " step " << i + 1;
+  };
+  const data::Episode demo = data::read_dataset(files_[0])[0];
+  const at::Tensor proprio = torch::cat({demo.ee_pos[0], demo.ee_ori[0], demo.gripper_states[0]});
+  for (const std::string bb : {"unet", "dit"}) {
+    Stage1Result ref1;
+    TrainSummary ref2;
+    at::Tensor ref_actions;
+    for (const std::string& device : devices) {
+      SCOPED_TRACE(bb + " on " + device);
+      core::Config c = cfg();
+      c.set("run.backbone=\"" + bb + "\"");
+      c.set("run.device=\"" + device + "\"");
+      const std::string s1_dir = dir_->file("device_s1_" + bb + "_" + device);
+      const Stage1Result s1 = run_stage1(c, files_, ae_, s1_dir, {});
+      const TrainSummary s2 =
+          run_stage2(c, files_, resolve_stage1_checkpoint(s1_dir, c), dir_->file("device_s2_" + bb + "_" + device), {});
+      if (device == "cpu") {
+        ref1 = s1;
+        ref2 = s2;
+      }
+      expect_close(s1.memoryless.losses, ref1.memoryless.losses, "stage 1 memoryless");
+      expect_close(s1.memory.losses, ref1.memory.losses, "stage 1 memory");
+      expect_close(s2.losses, ref2.losses, "stage 2");
+      // A run stopped after its first step resumes on the device (optimizer moments included) to the same losses.
+      const std::string s2_stop = dir_->file("device_s2_stop_" + bb + "_" + device);
+      core::request_stop_for_test(SIGTERM);
+      EXPECT_THROW(run_stage2(c, files_, resolve_stage1_checkpoint(s1_dir, c), s2_stop, {}), core::Interrupted);
+      core::request_stop_for_test(0);
+      const TrainSummary rest = run_stage2(c, files_, resolve_stage1_checkpoint(s1_dir, c), s2_stop, {});
+      ASSERT_EQ(rest.start_step, 1);
+      ASSERT_EQ(rest.losses.size() + 1, s2.losses.size());
+      for (size_t i = 0; i < rest.losses.size(); ++i)
+        EXPECT_NEAR(rest.losses[i], s2.losses[i + 1], 1e-5 * std::max(1.0, std::abs(s2.losses[i + 1])))
+            << "resumed stage 2 step " << i + 2;
+      // The checkpoint written on the device runs on the CPU (the default) and on the device, alike.
+      std::vector<at::Tensor> actions;
+      for (const std::string& serve_on : {std::string("cpu"), device}) {
+        policy::Policy p = policy::Policy::load(s2.last_checkpoint, {"run.device=\"" + serve_on + "\""});
+        EXPECT_EQ(p.model()->device().type(), c10::Device(serve_on).type());
+        p.reset();
+        actions.push_back(p.infer({demo.agentview_rgb[0], proprio}, demo.instruction).actions);
+      }
+      if (device == "cpu") ref_actions = actions[0];
+      EXPECT_TRUE(mvam::test::all_close(actions[1], actions[0], 1e-3, 1e-3));
+      EXPECT_TRUE(mvam::test::all_close(actions[0], ref_actions, 5e-2, 5e-2));
+    }
+  }
+  if (!torch::cuda::is_available()) GTEST_SKIP() << "no CUDA device here: the GPU half runs under scripts/gpu_check.sh";
+  // bf16 autocast with float32 master weights: the same first steps, to bf16's precision.
+  core::Config c = cfg();
+  c.set("run.device=\"cuda\"");
+  c.set("train.precision=\"bf16\"");
+  const Stage1Result bf16 = run_stage1(c, files_, ae_, dir_->file("device_s1_bf16"), {});
+  core::Config f = cfg();
+  f.set("run.device=\"cuda\"");
+  const Stage1Result fp32 = run_stage1(f, files_, ae_, dir_->file("device_s1_fp32"), {});
+  ASSERT_FALSE(bf16.memoryless.losses.empty());
+  for (size_t i = 0; i < bf16.memoryless.losses.size(); ++i) EXPECT_TRUE(std::isfinite(bf16.memoryless.losses[i]));
+  EXPECT_NEAR(bf16.memoryless.losses[0], fp32.memoryless.losses[0], 5e-2 * std::abs(fp32.memoryless.losses[0]));
 }
 
 TEST(ResolveStage1Checkpoint, HistoryAgnosticBackbonesStartFromTheMemorylessRun) {
