@@ -1,6 +1,7 @@
 #include "memoryvam/nn/attention.h"
 
 #include <cmath>
+#include <limits>
 
 #include <torch/torch.h>
 
@@ -9,19 +10,47 @@
 
 namespace mvam::nn {
 
+AttentionMask AttentionMask::from(const at::Tensor& mask) {
+  AttentionMask m;
+  if (!mask.defined()) return m;
+  check_dim(mask, 2, "attention mask [B, M]");
+  const at::Tensor valid = mask.to(torch::kBool).view({mask.size(0), 1, 1, mask.size(1)});
+  m.bias = torch::zeros(valid.sizes(), valid.options().dtype(torch::kFloat))
+               .masked_fill_(valid.logical_not(), -std::numeric_limits<float>::infinity());
+  // A row without a valid key would get NaN from a softmax over −inf only; it attends to nothing instead.
+  m.rows_with_keys = valid.any(-1, /*keepdim=*/true);  // [B, 1, 1, 1]
+  return m;
+}
+
+AttentionMask AttentionMask::reused() const {
+  AttentionMask m = *this;
+  if (m.rows_with_keys.defined() && m.rows_with_keys.all().item<bool>()) m.rows_with_keys = at::Tensor();
+  return m;
+}
+
+AttentionMask AttentionMask::repeat_rows(int64_t n) const {
+  if (n == 1 || !defined()) return *this;
+  AttentionMask m;
+  m.bias = bias.repeat_interleave(n, 0);
+  if (rows_with_keys.defined()) m.rows_with_keys = rows_with_keys.repeat_interleave(n, 0);
+  return m;
+}
+
 at::Tensor scaled_dot_product_attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v,
-                                        const at::Tensor& mask) {
+                                        const AttentionMask& mask) {
   const double scale = 1.0 / std::sqrt(static_cast<double>(q.size(-1)));
   at::Tensor scores = torch::matmul(q, k.transpose(-2, -1)) * scale;  // [B, H, N, M]
   if (!mask.defined()) return torch::matmul(torch::softmax(scores, -1), v);
-  check_shape(mask, {q.size(0), k.size(2)}, "attention mask");
-  const at::Tensor valid = mask.to(torch::kBool).view({mask.size(0), 1, 1, mask.size(1)});
-  scores = scores.masked_fill(valid.logical_not(), -std::numeric_limits<float>::infinity());
-  at::Tensor attn = torch::softmax(scores, -1);
-  // A query with no valid key would get NaN from softmax over all -inf; it attends to nothing instead.
-  const at::Tensor any_valid = valid.any(-1, /*keepdim=*/true);  // [B, 1, 1, 1]
-  attn = torch::where(any_valid, attn, torch::zeros_like(attn));
+  check_shape(mask.bias, {q.size(0), 1, 1, k.size(2)}, "attention mask bias [B, 1, 1, M]");
+  at::Tensor attn = torch::softmax(scores + mask.bias.to(scores.scalar_type()), -1);
+  if (mask.rows_with_keys.defined()) attn = torch::where(mask.rows_with_keys, attn, torch::zeros_like(attn));
   return torch::matmul(attn, v);
+}
+
+at::Tensor scaled_dot_product_attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v,
+                                        const at::Tensor& mask) {
+  if (mask.defined()) check_shape(mask, {q.size(0), k.size(2)}, "attention mask");
+  return scaled_dot_product_attention(q, k, v, AttentionMask::from(mask));
 }
 
 AttentionImpl::AttentionImpl(const AttentionOptions& options_) : options(options_) { reset(); }
@@ -49,6 +78,11 @@ KeyValue AttentionImpl::project_kv(const at::Tensor& context) {
 }
 
 at::Tensor AttentionImpl::attend(const at::Tensor& x, const KeyValue& kv, const at::Tensor& mask) {
+  if (mask.defined()) check_shape(mask, {x.size(0), kv.k.size(2)}, "attention mask");
+  return attend(x, kv, AttentionMask::from(mask));
+}
+
+at::Tensor AttentionImpl::attend(const at::Tensor& x, const KeyValue& kv, const AttentionMask& mask) {
   check_shape(x, {-1, -1, options.query_dim()}, "attention query input");
   const at::Tensor q = split_heads(to_q(x));
   at::Tensor o = scaled_dot_product_attention(q, kv.k, kv.v, mask);  // [B, H, N, dh]

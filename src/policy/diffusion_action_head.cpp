@@ -25,6 +25,7 @@ at::Tensor repeat_context(EncodedContext& ctx, const at::Tensor& actions, int64_
   auto rep = [n](const at::Tensor& t) { return t.repeat_interleave(n, 0); };
   ctx.tokens = rep(ctx.tokens);
   ctx.mask = rep(ctx.mask);
+  ctx.attn_mask = ctx.attn_mask.repeat_rows(n);
   for (auto& kv : ctx.kv) kv = {rep(kv.k), rep(kv.v)};
   return rep(actions);
 }
@@ -100,7 +101,7 @@ at::Tensor AdaLNDecoderLayerImpl::forward(const at::Tensor& x, const at::Tensor&
                                           const at::Tensor& mask) {
   check_shape(x, {-1, -1, dim}, "decoder layer input [B, H_a, D]");
   check_shape(cond, {x.size(0), dim}, "decoder layer condition [B, D]");
-  return forward_modulated(x, modulate(cond), context, mask);
+  return forward_modulated(x, modulate(cond), context, nn::AttentionMask::from(mask));
 }
 
 LayerModulation AdaLNDecoderLayerImpl::modulate(const at::Tensor& cond) {
@@ -116,7 +117,7 @@ LayerModulation AdaLNDecoderLayerImpl::modulate(const at::Tensor& cond) {
 }
 
 at::Tensor AdaLNDecoderLayerImpl::forward_modulated(const at::Tensor& x, const LayerModulation& m,
-                                                    const nn::KeyValue& context, const at::Tensor& mask) {
+                                                    const nn::KeyValue& context, const nn::AttentionMask& mask) {
   check_shape(x, {-1, -1, dim}, "decoder layer input [B, H_a, D]");
   for (size_t k = 0; k < 3; ++k)
     for (const at::Tensor* t : {&m.shift[k], &m.scale1[k], &m.gate[k]})
@@ -228,6 +229,7 @@ EncodedContext DiffusionActionHeadImpl::encode(const ActionCondition& cond) {
   EncodedContext ctx;
   ctx.tokens = torch::cat(tokens, 1);
   ctx.mask = torch::cat(masks, 1);
+  ctx.attn_mask = nn::AttentionMask::from(ctx.mask);
   for (const auto& layer : *encoder) ctx.tokens = layer->as<ContextEncoderLayer>()->forward(ctx.tokens, ctx.mask);
   ctx.tokens = encoder_norm(ctx.tokens);
   (void)d;
@@ -256,7 +258,7 @@ at::Tensor DiffusionActionHeadImpl::network_modulated(const at::Tensor& x_in, co
     throw Error("action head: context or modulations were not produced by encode() / modulations()");
   at::Tensor h = action_in(x_in) + action_pos;
   for (size_t i = 0; i < decoder->size(); ++i)
-    h = decoder[i]->as<AdaLNDecoderLayer>()->forward_modulated(h, m[i], ctx.kv[i], ctx.mask);
+    h = decoder[i]->as<AdaLNDecoderLayer>()->forward_modulated(h, m[i], ctx.kv[i], ctx.attn_mask);
   return action_out(out_norm(h));
 }
 
@@ -293,7 +295,8 @@ ActionLoss DiffusionActionHeadImpl::loss(const at::Tensor& clean, const ActionCo
 at::Tensor DiffusionActionHeadImpl::sample_from(const ActionCondition& cond, const at::Tensor& noise) {
   check_shape(noise, {cond.language.size(0), options.horizon(), options.action_dim()},
               "action head initial noise [B, H_a, d_a]");
-  const EncodedContext ctx = encode(cond);
+  EncodedContext ctx = encode(cond);
+  ctx.attn_mask = ctx.attn_mask.reused();  // every step and layer reads it
   const at::Tensor sigmas = diffusion::exponential_sigmas(options.num_steps(), options.sigma_min(), options.sigma_max());
   const auto s = sigmas.accessor<float, 1>();
   at::Tensor x = noise.to(cond.language.device()) * s[0];

@@ -98,7 +98,7 @@ FlowActionTransformerImpl::LayerContexts FlowActionTransformerImpl::prepare(cons
       m = torch::cat({m, mem_mask}, 1);
     }
     ctx.kv.push_back(layers[n]->as<AdaLNDecoderLayer>()->cross->project_kv(c));
-    ctx.mask.push_back(m);
+    ctx.mask.push_back(nn::AttentionMask::from(m));
   }
   ctx.static_cond = lang_proj(cond.language);
   if (options.proprio_dim() > 0) {
@@ -140,7 +140,7 @@ ActionLoss FlowActionTransformerImpl::loss(const at::Tensor& clean, const FlowCo
     return noise_samples == 1 ? x : x.repeat_interleave(noise_samples, 0);
   };
   for (auto& kv : ctx.kv) kv = {rep(kv.k), rep(kv.v)};
-  for (auto& m : ctx.mask) m = rep(m);
+  for (auto& m : ctx.mask) m = m.repeat_rows(noise_samples);
   ctx.static_cond = rep(ctx.static_cond);
   const at::Tensor actions = rep(clean);
   const int64_t B = actions.size(0);
@@ -156,7 +156,8 @@ ActionLoss FlowActionTransformerImpl::loss(const at::Tensor& clean, const FlowCo
 at::Tensor FlowActionTransformerImpl::sample_from(const FlowCondition& cond, const at::Tensor& noise) {
   check_shape(noise, {cond.language.size(0), options.horizon(), options.action_dim()},
               "flow initial noise [B, H_a, d_a]");
-  const LayerContexts ctx = prepare(cond);
+  LayerContexts ctx = prepare(cond);
+  for (auto& m : ctx.mask) m = m.reused();  // every step reads them
   // The Euler steps' times are fixed, so every step's conditioning (time embedding + the row's static part) and
   // adaLN modulation come from one batched pass, [steps·B, D], instead of a pass per step; step i reads rows
   // i·B .. i·B + B − 1. sample_flow_euler calls the field once per step, in order, at t = 1 − i/N.

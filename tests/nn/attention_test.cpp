@@ -1,5 +1,7 @@
 #include "memoryvam/nn/attention.h"
 
+#include <cmath>
+
 #include <torch/torch.h>
 
 #include "memoryvam/nn/embedding.h"
@@ -52,6 +54,33 @@ TEST(Attention, FullyMaskedRowsGiveZerosNotNaN) {
   const at::Tensor y = a(torch::randn({2, 3, 8}), torch::randn({2, 4, 8}), torch::zeros({2, 4}, torch::kBool));
   EXPECT_FALSE(torch::isnan(y).any().item<bool>());
   EXPECT_TRUE(mvam::test::all_close(y, torch::zeros_like(y), 0.0));
+}
+
+TEST(Attention, APreparedMaskEqualsMaskedFillBitForBit) {
+  // The additive 0 / −inf bias gives exactly the scores masked_fill gives; a reused mask whose rows all have a key
+  // drops the empty-row guard, and one with an empty row keeps it; repeated rows equal a repeated mask.
+  torch::manual_seed(3);
+  const at::Tensor q = torch::randn({3, 2, 5, 4}), k = torch::randn({3, 2, 6, 4}), v = torch::randn({3, 2, 6, 4});
+  auto masked_fill_reference = [&](const at::Tensor& mask) {
+    const at::Tensor valid = mask.view({mask.size(0), 1, 1, mask.size(1)});
+    const at::Tensor scores = torch::matmul(q, k.transpose(-2, -1)) * (1.0 / std::sqrt(4.0));
+    at::Tensor attn = torch::softmax(scores.masked_fill(valid.logical_not(), -INFINITY), -1);
+    return torch::matmul(torch::where(valid.any(-1, true), attn, torch::zeros_like(attn)), v);
+  };
+  const at::Tensor some = torch::tensor({1, 1, 0, 1, 0, 1, 0, 1, 1, 1, 1, 1, 1, 0, 0, 0, 0, 1}, torch::kBool).view({3, 6});
+  const at::Tensor empty_row = some.clone().index_fill_(0, torch::tensor({1}), false);
+  for (const at::Tensor& mask : {some, empty_row}) {
+    const at::Tensor want = masked_fill_reference(mask);
+    const auto m = mvam::nn::AttentionMask::from(mask);
+    EXPECT_TRUE(torch::equal(mvam::nn::scaled_dot_product_attention(q, k, v, m), want));
+    EXPECT_TRUE(torch::equal(mvam::nn::scaled_dot_product_attention(q, k, v, m.reused()), want));
+    EXPECT_TRUE(torch::equal(mvam::nn::scaled_dot_product_attention(q, k, v, mask), want));
+    EXPECT_EQ(m.reused().rows_with_keys.defined(), mask.equal(empty_row));
+  }
+  EXPECT_TRUE(torch::equal(masked_fill_reference(empty_row)[1], torch::zeros({2, 5, 4})));  // the empty row
+  const auto twice = mvam::nn::AttentionMask::from(some).repeat_rows(2);
+  EXPECT_TRUE(torch::equal(twice.bias, mvam::nn::AttentionMask::from(some.repeat_interleave(2, 0)).bias));
+  EXPECT_FALSE(mvam::nn::AttentionMask::from(at::Tensor()).defined());
 }
 
 TEST(Attention, CachedKeyValuesEqualFullForward) {

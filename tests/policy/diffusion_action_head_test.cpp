@@ -220,6 +220,7 @@ TEST(AdaLNDecoderLayer, ModulationOfManyStepsSplitsIntoEachStepsOwn) {
   const at::Tensor x = torch::randn({2, 5, 16}), ctx = torch::randn({2, 4, 12});
   const at::Tensor mask = torch::tensor({1, 1, 0, 1, 1, 1, 1, 0}, torch::kBool).view({2, 4});
   const nn::KeyValue kv = layer->cross->project_kv(ctx);
+  const nn::AttentionMask prepared = nn::AttentionMask::from(mask);
   for (int64_t i = 0; i < 3; ++i) {
     const LayerModulation own = layer->modulate(cond.narrow(0, 2 * i, 2));
     for (size_t k = 0; k < 3; ++k) {
@@ -232,11 +233,11 @@ TEST(AdaLNDecoderLayer, ModulationOfManyStepsSplitsIntoEachStepsOwn) {
       EXPECT_TRUE(test::all_close(blocks[i].gate[k], own.gate[k], 1e-6, 1e-6));
     }
     const at::Tensor y = layer->forward(x, cond.narrow(0, 2 * i, 2), kv, mask);
-    EXPECT_TRUE(torch::equal(layer->forward_modulated(x, own, kv, mask), y));
-    EXPECT_TRUE(test::all_close(layer->forward_modulated(x, blocks[i], kv, mask), y, 1e-5, 1e-5));
+    EXPECT_TRUE(torch::equal(layer->forward_modulated(x, own, kv, prepared), y));
+    EXPECT_TRUE(test::all_close(layer->forward_modulated(x, blocks[i], kv, prepared), y, 1e-5, 1e-5));
   }
   // A modulation for another batch size is refused by name.
-  EXPECT_THROW(layer->forward_modulated(torch::randn({3, 5, 16}), blocks[0], kv, mask), Error);
+  EXPECT_THROW(layer->forward_modulated(torch::randn({3, 5, 16}), blocks[0], kv, prepared), Error);
 }
 
 TEST(DiffusionActionHead, BatchedStepConditioningEqualsDenoisingStepByStep) {

@@ -43,7 +43,7 @@ TEST(FlowActionTransformer, ShapesAndOneMemoryProjectionPerLayer) {
   // Layer n cross-attends over [C_vis^(n) ; ρ_n(G)]: 5 visual + 4 memory keys.
   const auto ctx = fat->prepare(random_flow_condition(3));
   EXPECT_EQ(ctx.kv[0].k.size(2), 9);
-  EXPECT_EQ(ctx.mask[1].sizes(), (std::vector<int64_t>{3, 9}));
+  EXPECT_EQ(ctx.mask[1].bias.sizes(), (std::vector<int64_t>{3, 1, 1, 9}));
 }
 
 TEST(FlowActionTransformer, EulerSamplerMatchesClosedFormForZeroVelocityAndIsSeeded) {

@@ -14,10 +14,31 @@
 
 namespace mvam::nn {
 
+/// A key mask in the form the attention applies it, made once for every query that reads the same keys (a
+/// sampler's steps and layers): an additive score bias, 0 for a valid key and −inf for a masked one, and which rows
+/// have a valid key at all. Adding 0 or −inf gives the scores that masked_fill gives, so both forms are equal bit
+/// for bit.
+struct AttentionMask {
+  /// From mask [B, M] (bool, or 0/1; true = attend); an undefined mask gives an undefined (empty) AttentionMask.
+  static AttentionMask from(const at::Tensor& mask);
+  /// The same mask for many attentions to read (a sampler's steps): one host read drops the empty-row guard when
+  /// every row has a valid key (on a GPU the read waits for the device, so it is made once, not per call).
+  AttentionMask reused() const;
+  /// Each row repeated n times, copies adjacent (like repeat_interleave on the mask).
+  AttentionMask repeat_rows(int64_t n) const;
+  bool defined() const { return bias.defined(); }
+
+  at::Tensor bias;            ///< [B, 1, 1, M] float: 0 or −inf
+  at::Tensor rows_with_keys;  ///< [B, 1, 1, 1] bool; undefined when reused() saw every row with a valid key
+};
+
 /// softmax(q kᵀ / √dh) v over heads. q [B, H, N, dh], k/v [B, H, M, dh], mask [B, M] bool or undefined.
 /// Rows whose keys are all masked out return zeros rather than NaN.
 at::Tensor scaled_dot_product_attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v,
                                         const at::Tensor& mask = {});
+/// The same with the mask already prepared.
+at::Tensor scaled_dot_product_attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v,
+                                        const AttentionMask& mask);
 
 /// Keys and values already split into heads: [B, H, M, dh] each.
 struct KeyValue {
@@ -52,6 +73,7 @@ class AttentionImpl : public torch::nn::Cloneable<AttentionImpl> {
   KeyValue project_kv(const at::Tensor& context);
   /// Attends x [B, N, Dq] to already-projected keys/values; mask [B, M] bool or undefined. Returns [B, N, Dout].
   at::Tensor attend(const at::Tensor& x, const KeyValue& kv, const at::Tensor& mask = {});
+  at::Tensor attend(const at::Tensor& x, const KeyValue& kv, const AttentionMask& mask);
 
   /// Splits [B, M, H*dh] into [B, H, M, dh].
   at::Tensor split_heads(const at::Tensor& t) const;

@@ -50,6 +50,7 @@ struct ActionCondition {
 struct EncodedContext {
   at::Tensor tokens;  ///< [B, N_ctx, D]
   at::Tensor mask;    ///< [B, N_ctx] bool, true = valid
+  nn::AttentionMask attn_mask;  ///< `mask` as the decoder's cross-attention applies it
   /// Cross-attention keys/values of `tokens` for each decoder layer (projected once per chunk).
   std::vector<nn::KeyValue> kv;
 };
@@ -137,9 +138,9 @@ class AdaLNDecoderLayerImpl : public torch::nn::Cloneable<AdaLNDecoderLayerImpl>
                      const at::Tensor& mask);
   /// The modulation of conditions cond [n, D].
   LayerModulation modulate(const at::Tensor& cond);
-  /// forward() with the modulation already computed (n = B, or 1 shared by every row).
+  /// forward() with the modulation and the context's mask already prepared (n = B, or 1 shared by every row).
   at::Tensor forward_modulated(const at::Tensor& x, const LayerModulation& m, const nn::KeyValue& context,
-                               const at::Tensor& mask);
+                               const nn::AttentionMask& mask);
 
   int64_t dim, context_dim, num_heads, head_dim, ffn_mult;
   nn::AdaLNModulation modulation{nullptr};  ///< 9 chunks: shift/scale/gate × (self, cross, ffn)

@@ -77,7 +77,7 @@ class FlowActionTransformerImpl : public torch::nn::Cloneable<FlowActionTransfor
   /// Per-layer keys/values of [C_vis^(n) ; ρ_n(G)] and their masks, computed once per action chunk.
   struct LayerContexts {
     std::vector<nn::KeyValue> kv;
-    std::vector<at::Tensor> mask;  ///< [B, M_n] bool
+    std::vector<nn::AttentionMask> mask;  ///< of [B, M_n] bool, as the cross-attention applies it
     at::Tensor static_cond;        ///< [B, D]: language + proprio part of the adaLN condition
   };
   LayerContexts prepare(const FlowCondition& cond);
