@@ -94,6 +94,8 @@ print("ON" if torch.cuda.is_available() and d.is_available() and d.is_nccl_avail
     done
   done
   "$cli" bench policy --set 'run.device="cuda"' --calls 30 || echo "bench policy on cuda: FAILED"
+  "$cli" bench policy --set 'run.device="cuda"' --set 'run.backbone="dit"' --calls 30 || echo "bench policy dit on cuda: FAILED"
+  "$cli" bench memory --preset paper --set 'run.device="cuda"' --repeats 20 || echo "bench memory on cuda: FAILED"
   if [ -n "${OUT:-}" ]; then cp "$report" build/gpu-check/*.log "$OUT/" 2> /dev/null || true; fi
   exit $failed
 }
