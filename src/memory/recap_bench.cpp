@@ -7,6 +7,7 @@
 
 #include "memoryvam/core/device.h"
 #include "memoryvam/core/error.h"
+#include "memoryvam/core/op_census.h"
 #include "memoryvam/memory/recap_compressor.h"
 
 namespace mvam::memory {
@@ -32,14 +33,17 @@ int64_t recap_step_flops(const RecapOptions& o, int64_t history_frames, bool str
   const int64_t latent = L * (2 * K * d * inner + 2 * K * d * 2 * inner + 2 * 2 * K * N * inner + 2 * K * inner * d +
                               2 * 2 * K * d * f);
   const int64_t tokens = streaming ? P : history_frames * P;
-  return tokens * per_token + latent;
+  // The first block's queries come from the learned latents alone: streaming projects them (q, own k/v) once per
+  // episode, at its first step.
+  const int64_t cached = streaming && history_frames > 1 ? 2 * K * d * inner + 2 * K * d * 2 * inner : 0;
+  return tokens * per_token + latent - cached;
 }
 
 std::vector<RecapBenchRow> bench_recap(const MemoryConfig& config, const RecapBenchOptions& options) {
   config.validate();
   if (options.repeats < 1) throw Error("bench_recap: repeats must be >= 1");
   torch::manual_seed(options.seed);
-  torch::NoGradGuard no_grad;
+  c10::InferenceMode inference;  // as Policy runs the memory: no autograd bookkeeping at all
   RecapCompressor recap(config.recap);
   recap->eval();
   recap->to(options.device);
@@ -83,6 +87,12 @@ std::vector<RecapBenchRow> bench_recap(const MemoryConfig& config, const RecapBe
     }
     if (s.size() != T) throw Error("bench_recap: streaming held " + std::to_string(s.size()) + " frames, expected " +
                                    std::to_string(T));
+    row.full_ops = core::take_op_census([&] { recap(h); }).total.ops;
+    row.stream_ops = core::take_op_census([&] {
+                       if (T == 1) s.reset();
+                       s.append(x);
+                       s.memory();
+                     }).total.ops;
 
     row.full_ms = median_ms(full);
     row.stream_ms = median_ms(stream);

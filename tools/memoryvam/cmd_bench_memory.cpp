@@ -32,7 +32,8 @@ void add_bench_memory_command(CLI::App& app) {
       for (const auto& r : rows)
         out.push_back({{"history", r.history}, {"full_ms", r.full_ms}, {"stream_ms", r.stream_ms},
                        {"speedup", r.speedup}, {"full_flops", r.full_flops}, {"stream_flops", r.stream_flops},
-                       {"full_gflops_per_s", r.full_gflops}, {"stream_gflops_per_s", r.stream_gflops}});
+                       {"full_gflops_per_s", r.full_gflops}, {"stream_gflops_per_s", r.stream_gflops},
+                       {"full_operators", r.full_ops}, {"stream_operators", r.stream_ops}});
       std::printf("%s\n", nlohmann::json{{"preset", opts->preset}, {"device", bo->device.str()},
                                          {"matmul_peak_gflops_per_s", peak.gflops},
                                          {"matmul_peak_size", peak.size}, {"rows", out}}.dump(2).c_str());
@@ -41,13 +42,15 @@ void add_bench_memory_command(CLI::App& app) {
     // Rates are put next to this machine's matmul rate, measured in the same run.
     std::printf("%s, matmul peak (%lldx%lld float32, measured now): %.1f GFLOP/s\n", bo->device.str().c_str(),
                 static_cast<long long>(peak.size), static_cast<long long>(peak.size), peak.gflops);
-    std::printf("%8s %10s %10s %8s %12s %12s %10s %10s %7s %7s\n", "history", "full ms", "stream ms", "speedup",
-                "full MFLOP", "stream MFLOP", "full GF/s", "stream GF/s", "full %", "strm %");
+    std::printf("%8s %10s %10s %8s %12s %12s %10s %10s %7s %7s %8s %8s\n", "history", "full ms", "stream ms",
+                "speedup", "full MFLOP", "stream MFLOP", "full GF/s", "stream GF/s", "full %", "strm %", "full ops",
+                "strm ops");
     for (const auto& r : rows)
-      std::printf("%8lld %10.3f %10.3f %7.1fx %12.1f %12.1f %10.1f %10.1f %6.1f%% %6.1f%%\n",
+      std::printf("%8lld %10.3f %10.3f %7.1fx %12.1f %12.1f %10.1f %10.1f %6.1f%% %6.1f%% %8lld %8lld\n",
                   static_cast<long long>(r.history), r.full_ms, r.stream_ms, r.speedup, r.full_flops / 1e6,
                   r.stream_flops / 1e6, r.full_gflops, r.stream_gflops, 100.0 * r.full_gflops / peak.gflops,
-                  100.0 * r.stream_gflops / peak.gflops);
+                  100.0 * r.stream_gflops / peak.gflops, static_cast<long long>(r.full_ops),
+                  static_cast<long long>(r.stream_ops));
   });
 }
 

@@ -12,7 +12,9 @@ namespace mvam::memory {
 /// Floating-point operations (a multiply-add counts 2) of one control step at `history_frames` held frames,
 /// batch 1: matmuls only (LayerNorms, softmax and additions are ignored).
 /// Full: every frame's input projection and per-layer keys/values, plus the latent path.
-/// Streaming: the new frame's projection and keys/values, plus the latent path.
+/// Streaming: the new frame's projection and keys/values, plus the latent path less the first block's q and own
+/// k/v projections, which depend on the learned latents only and are computed at an episode's first step
+/// (history_frames = 1) and reused after (tested against the products the compressor runs).
 int64_t recap_step_flops(const RecapOptions& options, int64_t history_frames, bool streaming);
 
 struct RecapBenchOptions {
@@ -32,9 +34,12 @@ struct RecapBenchRow {
   double full_gflops = 0, stream_gflops = 0;
   /// full_ms / stream_ms
   double speedup = 0;
+  /// Operators one step calls (core/op_census.h; counted once, outside the timed steps).
+  int64_t full_ops = 0, stream_ops = 0;
 };
 
-/// Runs the benchmark on CPU with randomly initialised weights, batch 1, inference mode.
+/// Runs the benchmark on options.device with randomly initialised weights, batch 1, under c10::InferenceMode (as
+/// the policy runtime runs the memory).
 std::vector<RecapBenchRow> bench_recap(const MemoryConfig& config, const RecapBenchOptions& options = {});
 
 }  // namespace mvam::memory
