@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """What a reproduce's lane phases would take on W workers that take the next phase whose inputs are done, from
-either backbone (list scheduling, longest remaining path first), against the two lanes by backbone that ran.
+either backbone, against the two lanes by backbone that ran: in the pipeline's own order, and longest remaining
+chain first (which needs the phases' times in advance).
 
     /usr/bin/python3 scripts/analysis/lane_schedule.py runs/reproduce_lanes/report/phases.json [--workers 2]
 
@@ -49,18 +50,30 @@ def main():
             memo[n] = lane[n] + max((path(c) for c in children[n]), default=0.0)
         return memo[n]
 
-    free = [0.0] * a.workers
-    finish = {}
-    todo = set(names)
-    while todo:
-        ready = [n for n in todo if all(p in finish for p in d[n])]
-        # The worker that frees first takes the ready phase with the longest chain ahead of it.
-        w = min(range(a.workers), key=lambda i: free[i])
-        n = max(ready, key=lambda m: (path(m), m))
-        start = max(free[w], max((finish[p] for p in d[n]), default=0.0))
-        finish[n] = start + lane[n]
-        free[w] = finish[n]
-        todo.remove(n)
+    def schedule(rank):  # workers take, when free, the ready phase that ranks first; else wait for a finish
+        free, finish, todo = [0.0] * a.workers, {}, set(names)
+        while todo:
+            w = min(range(a.workers), key=lambda i: free[i])
+            ready = [n for n in todo if all(p in finish and finish[p] <= free[w] for p in d[n])]
+            if not ready:
+                free[w] = min(f for f in finish.values() if f > free[w])
+                continue
+            n = min(ready, key=rank)
+            finish[n] = free[w] + lane[n]
+            free[w] = finish[n]
+            todo.remove(n)
+        return max(finish.values())
+
+    # The order the pipeline's workers use: backbones in plan order, each one's Stage 1 runs, Stage 2 runs, held-out
+    # video, evaluations, gate replays (long chains first without knowing the phases' times).
+    kinds = ["stage1", "stage2", "video", "eval", "gate"]
+    backbones = []
+    for r in rows:
+        if r.get("lane") and r["name"].split("/")[1].split("_")[0] not in backbones:
+            backbones.append(r["name"].split("/")[1].split("_")[0])
+    listed = [r["name"] for r in rows if r.get("lane")]
+    static = lambda n: (backbones.index(n.split("/")[1].split("_")[0]), kinds.index(n.split("/")[0]), listed.index(n))
+    longest = lambda n: (-path(n), n)
     by_lane = {}
     for r in rows:
         if r.get("lane"):
@@ -71,7 +84,8 @@ def main():
     print("shared phases: %s; lane phases: %s of work, critical path %s" % (fmt(shared), fmt(work), fmt(critical)))
     print("lanes by backbone (as run): " + ", ".join("%s %s" % (k, fmt(v)) for k, v in sorted(by_lane.items())) +
           "; wall %s" % fmt(shared + max(by_lane.values())))
-    print("%d workers taking phases from either backbone: wall %s" % (a.workers, fmt(shared + max(finish.values()))))
+    print("%d workers taking phases from either backbone, pipeline order: wall %s" % (a.workers, fmt(shared + schedule(static))))
+    print("%d workers, longest remaining chain first (needs the times): wall %s" % (a.workers, fmt(shared + schedule(longest))))
 
 
 if __name__ == "__main__":

@@ -1,10 +1,13 @@
 #include "memoryvam/eval/pipeline.h"
 
+#include <unistd.h>
+
 #include <algorithm>
 #include <chrono>
 #include <filesystem>
 #include <functional>
 #include <optional>
+#include <thread>
 
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
@@ -48,6 +51,8 @@ namespace {
 
 const std::vector<std::string> kVariants = {"none", "pathway1", "pathway2", "full"};
 const std::vector<std::string> kBackbones = {"unet", "dit"};
+// Lanes of a side-by-side run: one per core of the 2-core machine the small preset is sized for.
+constexpr int kLanes = 2;
 
 template <typename T>
 std::vector<T> get_list(const core::Config& cfg, const std::string& key, std::vector<T> fallback) {
@@ -77,26 +82,27 @@ class Phases {
       return;
     }
     spdlog::info("phase {}: starting", name);
-    record_phase(dir_, {name, 0.0, "running", note, lane_});
+    record_phase(dir_, {name, 0.0, "running", note, lane_, pid_});
     const auto t0 = Clock::now();
     auto seconds = [&] { return std::chrono::duration<double>(Clock::now() - t0).count(); };
     try {
       body();
     } catch (const core::Interrupted&) {
       // SIGINT / SIGTERM: the phase kept what it finished (a trainer its last step); a rerun resumes it.
-      record_phase(dir_, {name, seconds(), "interrupted", note, lane_});
+      record_phase(dir_, {name, seconds(), "interrupted", note, lane_, pid_});
       throw;
     } catch (...) {
-      record_phase(dir_, {name, seconds(), "failed", note, lane_});
+      record_phase(dir_, {name, seconds(), "failed", note, lane_, pid_});
       throw;
     }
     const double wall = seconds();
-    record_phase(dir_, {name, wall, "done", note, lane_});
+    record_phase(dir_, {name, wall, "done", note, lane_, pid_});
     spdlog::info("phase {}: done in {}", name, format_duration(wall));
   }
 
  private:
   std::string dir_, lane_;
+  int64_t pid_ = static_cast<int64_t>(::getpid());
 };
 
 // The config one (backbone, variant) is trained and evaluated with.
@@ -325,124 +331,190 @@ void latents_phase(PipelineRun& run) {
   run.phases.run("latents", [&] { run.training_data(); });
 }
 
+// A phase after the shared ones: its name, the phases whose outputs it reads, and its work.
+struct LanePhase {
+  std::string name;
+  std::vector<std::string> after;
+  std::function<void()> body;
+};
+
 // 5. Stage 1 of one backbone: memoryless warm start, then memory (only the memoryless phase when no variant reads
 // the memory).
-void stage1_phase(PipelineRun& run, const std::string& b) {
-  run.phases.run("stage1/" + b, [&] {
-    train::run_stage1(variant_config(run.cfg, b, run.need_memory ? "full" : "none"), run.training_data(), run.ae_path,
-                      stage1_dir(run.out, b, false), {});
-  });
+void add_stage1(PipelineRun& run, const std::string& b, std::vector<LanePhase>& out) {
+  out.push_back({"stage1/" + b, {}, [&run, b] {
+                   train::run_stage1(variant_config(run.cfg, b, run.need_memory ? "full" : "none"),
+                                     run.training_data(), run.ae_path, stage1_dir(run.out, b, false), {});
+                 }});
 }
 
 // Held-out video prediction of the memoryless phase vs the memory phase (its steps come on top), and Table 3c: the
 // stop ratio on the video each one generates after t*.
-void video_prediction_phase(PipelineRun& run, const std::string& b) {
+void add_video_prediction(PipelineRun& run, const std::string& b, std::vector<LanePhase>& out) {
   if (!run.need_memory || run.heldout.empty()) return;
-  run.phases.run("video/" + b, [&] {
-    const std::string s1 = stage1_dir(run.out, b, false);
-    VideoPredictionOptions vo;
-    vo.windows_per_demo(1).seed(static_cast<uint64_t>(run.cfg.get_or<int64_t>("run.seed", 0)));
-    // stage1.memoryless_steps = 0 leaves no memoryless phase to compare against.
-    std::vector<std::string> ckpts;
-    for (const char* phase : {"/memoryless", "/memory"})
-      if (auto c = train::latest_checkpoint(s1 + phase)) ckpts.push_back(*c);
-    const VideoEvaluation e = compare_video_prediction(ckpts, run.heldout, vo);
-    core::make_dirs(run.report_dir + "/tables");
-    write_table(e.prediction, run.report_dir + "/tables", "09_video_prediction_" + b);
-    if (e.stop_ratio) write_table(*e.stop_ratio, run.report_dir + "/tables", "12_stop_ratio_generated_" + b);
-  });
+  out.push_back({"video/" + b, {"stage1/" + b}, [&run, b] {
+                   const std::string s1 = stage1_dir(run.out, b, false);
+                   VideoPredictionOptions vo;
+                   vo.windows_per_demo(1).seed(static_cast<uint64_t>(run.cfg.get_or<int64_t>("run.seed", 0)));
+                   // stage1.memoryless_steps = 0 leaves no memoryless phase to compare against.
+                   std::vector<std::string> ckpts;
+                   for (const char* phase : {"/memoryless", "/memory"})
+                     if (auto c = train::latest_checkpoint(s1 + phase)) ckpts.push_back(*c);
+                   const VideoEvaluation e = compare_video_prediction(ckpts, run.heldout, vo);
+                   core::make_dirs(run.report_dir + "/tables");
+                   write_table(e.prediction, run.report_dir + "/tables", "09_video_prediction_" + b);
+                   if (e.stop_ratio)
+                     write_table(*e.stop_ratio, run.report_dir + "/tables", "12_stop_ratio_generated_" + b);
+                 }});
 }
 
 // The Stage 1 runs beyond the main one: without L_recon (recon_ablation), and the "none" variant's longer
 // memoryless run (equal_compute). Both start from the main run's memoryless phase instead of repeating it.
-void stage1_extra_phases(PipelineRun& run, const std::string& b) {
+void add_stage1_extras(PipelineRun& run, const std::string& b, std::vector<LanePhase>& out) {
   if (run.plan.recon_ablation)
-    run.phases.run("stage1/" + b + "_norecon", [&] {
-      // The memoryless phase does not see L_recon: the ablation shares the main run's instead of repeating it.
-      seed_run_folder(stage1_dir(run.out, b, false) + "/memoryless", stage1_dir(run.out, b, true) + "/memoryless");
-      train::run_stage1(variant_config(run.cfg, b, kNoRecon), run.training_data(), run.ae_path,
-                        stage1_dir(run.out, b, true), {});
-    });
+    out.push_back({"stage1/" + b + "_norecon", {"stage1/" + b}, [&run, b] {
+                     // The memoryless phase does not see L_recon: the ablation shares the main run's.
+                     seed_run_folder(stage1_dir(run.out, b, false) + "/memoryless",
+                                     stage1_dir(run.out, b, true) + "/memoryless");
+                     train::run_stage1(variant_config(run.cfg, b, kNoRecon), run.training_data(), run.ae_path,
+                                       stage1_dir(run.out, b, true), {});
+                   }});
   if (run.none_own_stage1)
-    run.phases.run("stage1/" + b + "_none", [&] {
-      core::Config nc = variant_config(run.cfg, b, "none");
-      const auto s1 = train::Stage1Options::from(run.cfg);
-      nc.set(fmt::format("stage1.max_steps={}", s1.memoryless_steps + s1.max_steps));
-      seed_run_folder(stage1_dir(run.out, b, false) + "/memoryless", stage1_none_dir(run.out, b) + "/memoryless");
-      train::run_stage1(nc, run.training_data(), run.ae_path, stage1_none_dir(run.out, b), {});
-    });
+    out.push_back({"stage1/" + b + "_none", {"stage1/" + b}, [&run, b] {
+                     core::Config nc = variant_config(run.cfg, b, "none");
+                     const auto s1 = train::Stage1Options::from(run.cfg);
+                     nc.set(fmt::format("stage1.max_steps={}", s1.memoryless_steps + s1.max_steps));
+                     seed_run_folder(stage1_dir(run.out, b, false) + "/memoryless",
+                                     stage1_none_dir(run.out, b) + "/memoryless");
+                     train::run_stage1(nc, run.training_data(), run.ae_path, stage1_none_dir(run.out, b), {});
+                   }});
 }
 
 // 6. Stage 2 of one backbone, per setting (the shuffled control evaluates the full model's weights); each setting's
-// resolved config goes into the report.
-void stage2_phase(PipelineRun& run, const std::string& b) {
+// resolved config goes into the report. none and pathway2 start from the memoryless backbone
+// (resolve_stage1_checkpoint), the longer one under equal_compute.
+void add_stage2(PipelineRun& run, const std::string& b, std::vector<LanePhase>& out) {
   for (const auto& v : run.settings) {
     if (v == kShuffled) continue;
-    const core::Config vc = variant_config(run.cfg, b, v);
-    vc.write(fmt::format("{}/configs/{}_{}.toml", run.report_dir, b, v));
-    run.phases.run(fmt::format("stage2/{}/{}", b, v), [&] {
-      // none and pathway2 start from the memoryless backbone (resolve_stage1_checkpoint), the longer one under
-      // equal_compute.
-      const bool history_agnostic = v == "none" || v == "pathway2";
-      const std::string s1 = train::resolve_stage1_checkpoint(
-          history_agnostic && run.none_own_stage1 ? stage1_none_dir(run.out, b)
-                                                  : stage1_dir(run.out, b, v == kNoRecon),
-          vc);
-      train::run_stage2(vc, run.training_data(), s1, stage2_dir(run.out, b, v), {});
-    });
+    const bool history_agnostic = v == "none" || v == "pathway2";
+    const std::string from = history_agnostic && run.none_own_stage1 ? "stage1/" + b + "_none"
+                             : v == kNoRecon                         ? "stage1/" + b + "_norecon"
+                                                                     : "stage1/" + b;
+    out.push_back({fmt::format("stage2/{}/{}", b, v), {from}, [&run, b, v, history_agnostic] {
+                     const core::Config vc = variant_config(run.cfg, b, v);
+                     vc.write(fmt::format("{}/configs/{}_{}.toml", run.report_dir, b, v));
+                     const std::string s1 = train::resolve_stage1_checkpoint(
+                         history_agnostic && run.none_own_stage1 ? stage1_none_dir(run.out, b)
+                                                                 : stage1_dir(run.out, b, v == kNoRecon),
+                         vc);
+                     train::run_stage2(vc, run.training_data(), s1, stage2_dir(run.out, b, v), {});
+                   }});
   }
 }
 
+// The Stage 2 run a setting's policy comes from (the shuffled control evaluates the full model).
+std::string stage2_phase_of(const std::string& b, const std::string& v) {
+  return fmt::format("stage2/{}/{}", b, v == kShuffled ? "full" : v);
+}
+
 // 7. Closed-loop evaluation of one backbone's settings.
-void evaluate_phase(PipelineRun& run, const std::string& b) {
+void add_evaluations(PipelineRun& run, const std::string& b, std::vector<LanePhase>& out) {
   for (const auto& v : run.settings)
-    run.phases.run(fmt::format("eval/{}/{}", b, v), [&] { evaluate_setting(run.ctx, b, v); });
+    out.push_back({fmt::format("eval/{}/{}", b, v), {stage2_phase_of(b, v)},
+                   [&run, b, v] { evaluate_setting(run.ctx, b, v); }});
 }
 
 // 8. The Cue Gate replayed on the held-out demonstrations (when there are any).
-void gate_replay_phase(PipelineRun& run, const std::string& b) {
+void add_gate_replays(PipelineRun& run, const std::string& b, std::vector<LanePhase>& out) {
   if (run.heldout.empty()) return;
   for (const auto& v : gate_replay_settings(run.settings))
-    run.phases.run(fmt::format("gate/{}/{}", b, v), [&] { replay_setting_gate(run.out, run.heldout, b, v); });
+    out.push_back({fmt::format("gate/{}/{}", b, v), {stage2_phase_of(b, v)},
+                   [&run, b, v] { replay_setting_gate(run.out, run.heldout, b, v); }});
 }
 
-// Everything of one backbone, after the shared phases: Stage 1 and its extras, held-out video, Stage 2, evaluation
-// and the gate replay.
-void backbone_phases(PipelineRun& run, const std::string& b) {
-  stage1_phase(run, b);
-  video_prediction_phase(run, b);
-  stage1_extra_phases(run, b);
-  stage2_phase(run, b);
-  evaluate_phase(run, b);
-  gate_replay_phase(run, b);
+// Everything of one backbone after the shared phases, in the order a lane prefers them: the Stage 1 runs, Stage 2,
+// held-out video, evaluation, the gate replay (the long chains first). Each phase comes after those it reads.
+std::vector<LanePhase> backbone_phases(PipelineRun& run, const std::string& b) {
+  std::vector<LanePhase> out;
+  add_stage1(run, b, out);
+  add_stage1_extras(run, b, out);
+  add_stage2(run, b, out);
+  add_video_prediction(run, b, out);
+  add_evaluations(run, b, out);
+  add_gate_replays(run, b, out);
+  return out;
 }
 
-// Every backbone at once, each in a lane (pipeline.h); returns when all have finished. A lane that fails leaves the
-// others running: their phases are done when the run is resumed.
+// Every backbone's phases, the backbones in plan order.
+std::vector<LanePhase> lane_phases(PipelineRun& run) {
+  std::vector<LanePhase> all;
+  for (const auto& b : run.plan.backbones)
+    for (auto& p : backbone_phases(run, b)) all.push_back(std::move(p));
+  return all;
+}
+
+// One lane (pipeline.h): claims the first phase whose inputs are done, from either backbone, until none is left. A
+// phase that fails is logged and recorded, the lane goes on with what does not read from it, and its exit is then an
+// error naming it; an interrupt stops the lane at once.
+void run_lane(PipelineRun& run) {
+  const std::vector<LanePhase> phases = lane_phases(run);
+  std::vector<PhaseCandidate> candidates;
+  for (const auto& p : phases) candidates.push_back({p.name, p.after});
+  std::vector<std::string> failed;
+  for (;;) {
+    const PhaseClaim c = claim_phase(run.report_dir, candidates, run.plan.lane);
+    if (c.name.empty()) {
+      if (!c.waiting) break;
+      // Another lane is running what the rest reads from.
+      for (int i = 0; i < 20 && core::stop_signal() == 0; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+      if (core::stop_signal() != 0) throw core::Interrupted(core::stop_signal());
+      continue;
+    }
+    const auto& p = *std::find_if(phases.begin(), phases.end(), [&](const LanePhase& q) { return q.name == c.name; });
+    try {
+      run.phases.run(p.name, p.body);
+    } catch (const core::Interrupted&) {
+      throw;
+    } catch (const std::exception& e) {
+      spdlog::error("phase {} failed: {}", p.name, e.what());
+      failed.push_back(p.name);
+    }
+  }
+  if (!failed.empty())
+    throw Error(fmt::format("{}: phase {} failed (see above)", run.plan.name, fmt::join(failed, ", ")));
+}
+
+// The lanes (pipeline.h); returns when all have finished. A phase that fails leaves the lanes running what does not
+// read from it: those phases are done when the run is resumed.
 void run_lanes(PipelineRun& run) {
+  release_phases(run.report_dir);  // no lane of an earlier invocation is running
   std::vector<core::ChildCommand> lanes;
-  for (const auto& b : run.plan.backbones) {
+  for (int i = 1; i <= kLanes; ++i) {
     core::ChildCommand c;
     c.argv = run.plan.lane_command;
-    c.argv.insert(c.argv.end(), {"--lane", b});
+    c.label = "lane" + std::to_string(i);
+    c.argv.insert(c.argv.end(), {"--lane", c.label});
     c.executable = "/proc/self/exe";
     c.env = core::one_compute_thread_env();
-    c.label = b;
     c.prefix_output = true;
     lanes.push_back(std::move(c));
   }
   run.release_training_data();
-  spdlog::info("lanes: {} side by side, one process with one compute thread each (their lines start with [name])",
-               fmt::join(run.plan.backbones, ", "));
+  spdlog::info("{} lanes side by side, one process with one compute thread each, taking the next phase whose inputs "
+               "are done from any backbone (their lines start with [lane<n>])",
+               kLanes);
   const core::ChildrenResult r = core::run_children(lanes, {/*stop_others_on_failure=*/false, 0.0});
   if (core::stop_signal() != 0) throw core::Interrupted(core::stop_signal());
   std::vector<std::string> failed;
+  for (const auto& p : read_phases(run.report_dir))
+    if (p.status == "failed") failed.push_back(p.name);
+  std::vector<std::string> lanes_failed;
   for (size_t i = 0; i < lanes.size(); ++i)
-    if (r.codes[i] != 0) failed.push_back(fmt::format("{} (exit {})", lanes[i].label, r.codes[i]));
-  if (!failed.empty())
-    throw Error(fmt::format("{}: lane {} failed (its lines above start with its name); the other lanes' phases are "
-                            "kept: rerun to resume",
-                            run.plan.name, fmt::join(failed, ", ")));
+    if (r.codes[i] != 0) lanes_failed.push_back(fmt::format("{} (exit {})", lanes[i].label, r.codes[i]));
+  if (!failed.empty() || !lanes_failed.empty())
+    throw Error(fmt::format("{}: {} failed (the lines above say why); the other phases are kept: rerun to resume",
+                            run.plan.name,
+                            failed.empty() ? "lane " + fmt::format("{}", fmt::join(lanes_failed, ", "))
+                                           : "phase " + fmt::format("{}", fmt::join(failed, ", "))));
 }
 
 }  // namespace
@@ -482,17 +554,14 @@ PipelinePlan PipelinePlan::from(const core::Config& cfg, const std::string& sect
 
 PipelineResult run_pipeline(const core::Config& base_cfg, const PipelinePlan& plan) {
   const auto t_start = Clock::now();
-  if (!plan.lane.empty() && std::find(plan.backbones.begin(), plan.backbones.end(), plan.lane) == plan.backbones.end())
-    throw Error(fmt::format("{}: lane '{}' is not one of the plan's backbones ({})", plan.name, plan.lane,
-                            fmt::join(plan.backbones, ", ")));
   PipelineRun run(base_cfg, plan);
   collect_phase(run);
   autoencoder_phase(run);
   embeddings_phase(run);
   ReportOutput report;
   if (!plan.lane.empty()) {
-    backbone_phases(run, plan.lane);  // a lane: its parent writes the report
-  } else if (plan.side_by_side && plan.backbones.size() > 1 && !plan.lane_command.empty()) {
+    run_lane(run);  // a lane: its parent writes the report
+  } else if (plan.side_by_side && !plan.lane_command.empty()) {
     latents_phase(run);
     run_lanes(run);
     report = write_pipeline_report(base_cfg, run.cfg, run.ctx, run.settings);
@@ -501,7 +570,7 @@ PipelineResult run_pipeline(const core::Config& base_cfg, const PipelinePlan& pl
     // Each backbone is trained, evaluated and reported before the next one starts, so a long run has a readable
     // report for each finished backbone.
     for (const auto& b : plan.backbones) {
-      backbone_phases(run, b);
+      for (const auto& p : backbone_phases(run, b)) run.phases.run(p.name, p.body);
       report = write_pipeline_report(base_cfg, run.cfg, run.ctx, run.settings);
     }
   }

@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <csignal>
 #include <cstdio>
 #include <filesystem>
 #include <map>
@@ -90,6 +91,7 @@ std::vector<PhaseTiming> read_phases(const std::string& dir) {
       t.status = p.value("status", std::string("done"));
       t.note = p.value("note", std::string());
       t.lane = p.value("lane", std::string());
+      t.pid = p.value("pid", int64_t{0});
       out.push_back(std::move(t));
     }
   } catch (const nlohmann::json::exception& e) {
@@ -98,13 +100,9 @@ std::vector<PhaseTiming> read_phases(const std::string& dir) {
   return out;
 }
 
-void record_phase(const std::string& dir, const PhaseTiming& phase) {
-  if (phase.name.empty()) throw Error("record_phase: empty phase name");
-  const PhasesLock lock(dir + "/phases.json.lock");
-  auto phases = read_phases(dir);
-  auto it = std::find_if(phases.begin(), phases.end(), [&](const PhaseTiming& p) { return p.name == phase.name; });
-  if (it == phases.end()) phases.push_back(phase);
-  else *it = phase;
+namespace {
+
+void write_phases(const std::string& dir, const std::vector<PhaseTiming>& phases) {
   ordered_json arr = ordered_json::array();
   for (const auto& p : phases) {
     ordered_json j;
@@ -113,9 +111,74 @@ void record_phase(const std::string& dir, const PhaseTiming& phase) {
     j["status"] = p.status;
     if (!p.note.empty()) j["note"] = p.note;
     if (!p.lane.empty()) j["lane"] = p.lane;
+    if (p.pid != 0) j["pid"] = p.pid;
     arr.push_back(j);
   }
   core::write_file_atomic(dir + "/phases.json", arr.dump(2) + "\n");
+}
+
+void upsert(std::vector<PhaseTiming>& phases, const PhaseTiming& phase) {
+  auto it = std::find_if(phases.begin(), phases.end(), [&](const PhaseTiming& p) { return p.name == phase.name; });
+  if (it == phases.end()) phases.push_back(phase);
+  else *it = phase;
+}
+
+bool process_alive(int64_t pid) { return pid > 0 && (::kill(static_cast<pid_t>(pid), 0) == 0 || errno == EPERM); }
+
+}  // namespace
+
+void record_phase(const std::string& dir, const PhaseTiming& phase) {
+  if (phase.name.empty()) throw Error("record_phase: empty phase name");
+  const PhasesLock lock(dir + "/phases.json.lock");
+  auto phases = read_phases(dir);
+  upsert(phases, phase);
+  write_phases(dir, phases);
+}
+
+PhaseClaim claim_phase(const std::string& dir, const std::vector<PhaseCandidate>& candidates, const std::string& lane) {
+  const PhasesLock lock(dir + "/phases.json.lock");
+  auto phases = read_phases(dir);
+  std::map<std::string, const PhaseTiming*> by_name;
+  for (const auto& p : phases) by_name[p.name] = &p;
+  const auto status = [&](const std::string& n) {
+    const auto it = by_name.find(n);
+    if (it == by_name.end()) return std::string();
+    const PhaseTiming& p = *it->second;
+    // A running phase whose process is gone was cut short: free again.
+    return p.status == "running" && !process_alive(p.pid) ? std::string("interrupted") : p.status;
+  };
+  // Blocked: failed in this invocation, or after a blocked phase (candidates come after what they read from).
+  std::map<std::string, bool> blocked;
+  PhaseClaim claim;
+  for (const auto& c : candidates) {
+    const std::string s = status(c.name);
+    bool b = s == "failed";
+    bool ready = true;
+    for (const auto& a : c.after) {
+      b = b || blocked[a];
+      ready = ready && status(a) == "done";
+    }
+    blocked[c.name] = b;
+    if (s == "done" || b) continue;
+    if (s == "running" || !ready) {
+      claim.waiting = true;
+      continue;
+    }
+    claim.name = c.name;
+    claim.waiting = false;
+    upsert(phases, {c.name, 0.0, "running", "", lane, static_cast<int64_t>(::getpid())});
+    write_phases(dir, phases);
+    return claim;
+  }
+  return claim;
+}
+
+void release_phases(const std::string& dir) {
+  const PhasesLock lock(dir + "/phases.json.lock");
+  auto phases = read_phases(dir);
+  for (auto& p : phases)
+    if (p.status == "running" || p.status == "failed") p.status = "interrupted";
+  write_phases(dir, phases);
 }
 
 std::string render_report(const std::string& dir) {
@@ -166,7 +229,8 @@ std::string render_report(const std::string& dir) {
     if (any_lane) {
       double longest = 0;
       for (const auto& [lane, s] : lanes) longest = std::max(longest, s);
-      row("**wall time, lanes side by side**", "", "", alone + longest, "the phases outside lanes + the longest lane");
+      row("**wall time at least, lanes side by side**", "", "", alone + longest,
+          "the phases outside lanes + the busiest lane (a lane's waits for another's phases are not counted)");
     }
     md += "## Phases\n\n" + to_markdown(t) + "\n";
   }

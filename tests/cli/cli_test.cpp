@@ -6,6 +6,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <iterator>
 #include <string>
 #include <vector>
@@ -221,42 +222,57 @@ TEST(Cli, TrainWithNprocRunsTwoRanksAndRefusesAResumeOfAnotherSizeOrAMissingGpu)
 
 // The pipeline's backbones side by side ([reproduce] side_by_side): one lane process per backbone, whose lines carry
 // its name; a lane that fails is named, the other's work is kept, and a rerun resumes.
-TEST(Cli, ReproduceRunsTheBackbonesSideBySideAndNamesALaneThatFails) {
+TEST(Cli, ReproduceRunsItsPhasesInTwoLanesAndNamesAPhaseThatFails) {
   const std::string dir = scratch("lanes");
   const std::string plan = " --preset tiny --set 'reproduce.variants=[\"none\"]' --set reproduce.recon_ablation=false"
                            " --set reproduce.shuffled_control=false --set reproduce.heldout_demos=0";
   const CliRun r = run("reproduce" + plan + " --out " + dir + "/ok", 300);
   ASSERT_EQ(r.exit_code, 0) << r.out;
-  const size_t unet_done = r.out.find("[unet] lane unet finished"), dit_done = r.out.find("[dit] lane dit finished");
-  ASSERT_NE(unet_done, std::string::npos) << r.out;
-  ASSERT_NE(dit_done, std::string::npos) << r.out;
+  const size_t one_done = r.out.find("[lane1] lane lane1 finished"), two_done = r.out.find("[lane2] lane lane2 finished");
+  ASSERT_NE(one_done, std::string::npos) << r.out;
+  ASSERT_NE(two_done, std::string::npos) << r.out;
   // At once, not one after the other: each lane printed before the other had finished.
-  EXPECT_LT(r.out.find("[dit] "), unet_done) << r.out;
-  EXPECT_LT(r.out.find("[unet] "), dit_done) << r.out;
+  EXPECT_LT(r.out.find("[lane2] "), one_done) << r.out;
+  EXPECT_LT(r.out.find("[lane1] "), two_done) << r.out;
+  // A phase starts only after the phases it reads from are done, whichever lane ran them.
+  for (const char* b : {"unet", "dit"}) {
+    const std::string B(b);
+    const size_t s1 = r.out.find("phase stage1/" + B + ": done"), s2 = r.out.find("phase stage2/" + B + "/none: starting");
+    const size_t s2_done = r.out.find("phase stage2/" + B + "/none: done"), ev = r.out.find("phase eval/" + B + "/none: starting");
+    ASSERT_NE(s1, std::string::npos) << B << r.out;
+    ASSERT_NE(ev, std::string::npos) << B << r.out;
+    EXPECT_LT(s1, s2) << B;
+    EXPECT_LT(s2_done, ev) << B;
+  }
   std::ifstream phases(dir + "/ok/report/phases.json");
   const auto j = nlohmann::json::parse(phases);
-  int in_lanes = 0;
+  std::map<std::string, int> by_lane;
   for (const auto& p : j) {
     const std::string name = p.at("name"), lane = p.value("lane", "");
     EXPECT_EQ(p.at("status"), "done") << name;
     const bool shared = name.rfind("collect/", 0) == 0 || name.rfind("embed/", 0) == 0 || name == "autoencoder" ||
                         name == "latents";
-    EXPECT_EQ(lane, shared ? "" : name.find("unet") != std::string::npos ? "unet" : "dit") << name;
-    in_lanes += !lane.empty();
+    if (shared) EXPECT_EQ(lane, "") << name;
+    else EXPECT_TRUE(lane == "lane1" || lane == "lane2") << name << " ran in '" << lane << "'";
+    if (!shared) ++by_lane[lane];
   }
-  EXPECT_EQ(in_lanes, 6);  // stage1, stage2, eval of each backbone
+  EXPECT_EQ(by_lane["lane1"] + by_lane["lane2"], 6);  // stage1, stage2, eval of each backbone
+  EXPECT_GT(by_lane["lane1"], 0);
+  EXPECT_GT(by_lane["lane2"], 0);
   for (const char* b : {"unet", "dit"})
     EXPECT_TRUE(fs::exists(dir + "/ok/eval/" + std::string(b) + "_none/bowl_plate.json")) << b;
   EXPECT_TRUE(fs::exists(dir + "/ok/report/report.md"));
 
-  // A setting only the DiT reads fails its lane; the UNet lane still finishes, and no report is written.
+  // A setting only the DiT reads fails the DiT's Stage 1; the UNet's phases still finish, the DiT's later phases do
+  // not start, and no report is written.
   const CliRun bad = run("reproduce" + plan + " --set dit.feature_t=2 --out " + dir + "/bad", 300);
   EXPECT_EQ(bad.exit_code, 1) << bad.out;
-  EXPECT_NE(bad.out.find("lane dit (exit 1) failed"), std::string::npos) << bad.out;
+  EXPECT_NE(bad.out.find("reproduce: phase stage1/dit failed"), std::string::npos) << bad.out;
   EXPECT_NE(bad.out.find("dit.feature_t"), std::string::npos) << bad.out;
-  EXPECT_NE(bad.out.find("[unet] lane unet finished"), std::string::npos) << bad.out;
+  EXPECT_EQ(bad.out.find("phase stage2/dit/none: starting"), std::string::npos) << bad.out;
+  EXPECT_TRUE(fs::exists(dir + "/bad/eval/unet_none/bowl_plate.json"));
   EXPECT_FALSE(fs::exists(dir + "/bad/report/report.md"));
-  // Rerun with the setting fixed: the UNet lane's phases are skipped, the DiT lane's run.
+  // Rerun with the setting fixed: the UNet's phases are skipped, the DiT's run.
   const CliRun again = run("reproduce" + plan + " --out " + dir + "/bad", 300);
   ASSERT_EQ(again.exit_code, 0) << again.out;
   EXPECT_EQ(again.out.find("phase stage1/unet: starting"), std::string::npos) << again.out;

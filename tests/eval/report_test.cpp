@@ -102,7 +102,45 @@ TEST(Report, LanesGetAColumnAndTheWallTimeOfTheLongestLane) {
   EXPECT_NE(md.find("| stage1/unet | unet | done | 1 min 40 s | 100.0 |"), std::string::npos) << md;
   EXPECT_NE(md.find("| **total** |  |  | 4 min 00 s | 240.0 |"), std::string::npos) << md;
   // 30 s alone, then the lanes side by side: unet's 120 s is the longer.
-  EXPECT_NE(md.find("| **wall time, lanes side by side** |  |  | 2 min 30 s | 150.0 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| **wall time at least, lanes side by side** |  |  | 2 min 30 s | 150.0 |"), std::string::npos) << md;
+}
+
+TEST(Report, LanesClaimEachPhaseOnceAfterWhatItReads) {
+  test::TempDir dir;
+  const std::string d = dir.path();
+  // A, then B after A; C on its own; D after B.
+  const std::vector<PhaseCandidate> c = {{"A", {}}, {"B", {"A"}}, {"C", {}}, {"D", {"B"}}};
+  EXPECT_EQ(claim_phase(d, c, "lane1").name, "A");
+  const PhaseClaim second = claim_phase(d, c, "lane2");  // B waits for A: C is next
+  EXPECT_EQ(second.name, "C");
+  const PhaseClaim third = claim_phase(d, c, "lane2");
+  EXPECT_EQ(third.name, "");
+  EXPECT_TRUE(third.waiting);
+  const auto running = read_phases(d);
+  ASSERT_EQ(running.size(), 2u);
+  EXPECT_EQ(running[0].status, "running");
+  EXPECT_EQ(running[0].lane, "lane1");
+  EXPECT_EQ(running[0].pid, static_cast<int64_t>(::getpid()));
+  record_phase(d, {"A", 1.0, "done", "", "lane1"});
+  EXPECT_EQ(claim_phase(d, c, "lane1").name, "B");
+  // B fails: D, which reads from it, is neither free nor waited for; C's lane then has nothing left.
+  record_phase(d, {"B", 1.0, "failed", "", "lane1"});
+  record_phase(d, {"C", 1.0, "done", "", "lane2"});
+  const PhaseClaim last = claim_phase(d, c, "lane2");
+  EXPECT_EQ(last.name, "");
+  EXPECT_FALSE(last.waiting);
+  // The next invocation retries what failed or was left running.
+  record_phase(d, {"C", 0.0, "running", "", "lane2", static_cast<int64_t>(::getpid())});
+  release_phases(d);
+  for (const auto& p : read_phases(d)) EXPECT_NE(p.status == "running" || p.status == "failed", true) << p.name;
+  EXPECT_EQ(claim_phase(d, c, "lane1").name, "B");
+  // A phase left running by a process that is gone is free again.
+  const pid_t gone = ::fork();
+  ASSERT_GE(gone, 0);
+  if (gone == 0) ::_exit(0);
+  ::waitpid(gone, nullptr, 0);
+  record_phase(d, {"B", 0.0, "running", "", "lane9", static_cast<int64_t>(gone)});
+  EXPECT_EQ(claim_phase(d, c, "lane1").name, "B");
 }
 
 TEST(Report, ErrorsNameTheFile) {

@@ -38,8 +38,8 @@ void add_pipeline_command(CLI::App& app, const std::string& name, const std::str
   args->preset.add_to(cmd);
   cmd->add_option("--tasks", args->tasks, "tasks to run (default: the preset's [" + name + "] tasks)");
   cmd->add_option("--out", args->out, "run folder (default: the preset's [" + name + "] out_dir); rerun to resume");
-  // Internal: a side-by-side run (eval/pipeline.h) reruns itself once per backbone with --lane <backbone>.
-  cmd->add_option("--lane", args->lane, "run as one lane of a side-by-side run: this backbone's phases only")
+  // Internal: a side-by-side run (eval/pipeline.h) reruns itself once per lane with --lane lane<n>.
+  cmd->add_option("--lane", args->lane, "run as one lane of a side-by-side run: claim phases until none is left")
       ->group("");
   if (name == "demo")
     cmd->add_flag("--train", args->train,

@@ -19,10 +19,13 @@
 // run continues from its newest checkpoint, and evaluation redoes only the tasks without a result file.
 //
 // Side by side (plan.side_by_side with a lane_command): after the shared phases (collect, autoencoder, embeddings,
-// latents) every backbone's phases run at once in a lane, a process of its own (lane_command + "--lane <backbone>")
-// with one compute thread (OMP_NUM_THREADS = OPENBLAS_NUM_THREADS = 1 unless set), its output lines prefixed with
-// "[<backbone>]"; this process supervises them and writes the report when all are done. On 2 cores, two such
-// processes train 1.7x as many samples per second as one process with the default threads (bench/README.md).
+// latents) two lanes run the rest, each a process of its own (lane_command + "--lane lane<n>") with one compute
+// thread (OMP_NUM_THREADS = OPENBLAS_NUM_THREADS = 1 unless set), its output lines prefixed with "[lane<n>]". A lane
+// claims, in report/phases.json, the first phase whose inputs are done, from any backbone (backbones in plan order;
+// per backbone its Stage 1 runs, Stage 2 runs, held-out video, evaluations, gate replays), until none is left; a
+// failed phase blocks only the phases that read from it. This process supervises the lanes and writes the report
+// when both are done. On 2 cores, two such processes train 1.7x as many samples per second as one process with the
+// default threads (bench/README.md).
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -51,12 +54,13 @@ struct PipelinePlan {
   bool equal_compute = false;
   /// Config overrides applied before anything is built ("stage1.max_steps=200", ...).
   std::vector<std::string> overrides;
-  /// Train and evaluate the backbones side by side, each in a lane of its own (needs lane_command).
+  /// Run the phases after the shared ones in two lanes side by side (needs lane_command).
   bool side_by_side = false;
   /// The command line that reruns this invocation (run as /proc/self/exe: this program; argv[0] is only its name); a
-  /// lane runs it with "--lane <backbone>" appended. Empty: the backbones run one after another in this process.
+  /// lane runs it with "--lane <name>" appended. Empty: the backbones run one after another in this process.
   std::vector<std::string> lane_command;
-  /// Set in a lane: this process runs only this backbone's phases (the shared ones are done) and writes no report.
+  /// Set in a lane (its name): this process claims phases after the shared ones (which are done) until none is left,
+  /// and writes no report.
   std::string lane;
   /// Reads [<section>]: out_dir, tasks, variants, backbones, demos_per_task, resolution, eval_episodes,
   /// recon_ablation, shuffled_control, heldout_demos, equal_compute, side_by_side, overrides. Validates task,

@@ -3,7 +3,7 @@
 //
 // Folder layout (everything optional except the folder itself):
 //   <dir>/report_meta.json   {"title": ..., "command": ..., "machine": ..., "notes": [...]}
-//   <dir>/phases.json        [{"name": "collect", "wall_s": 312.5, "status": "done", "note": "...", "lane": "unet"}, ...]
+//   <dir>/phases.json        [{"name": "collect", "wall_s": 312.5, "status": "done", "note": "...", "lane": "lane1", "pid": 123}, ...]
 //   <dir>/tables/<stem>.json  Table JSON written by write_table (the .md/.csv beside it are linked)
 //   <dir>/plots/<name>.png    linked as images
 //   <dir>/configs/<name>.toml resolved configs, linked and inlined
@@ -12,6 +12,7 @@
 //   mvam::eval::write_report(dir);                                         // <dir>/report.md, atomic
 //
 // Sections follow that order; tables, plots and configs are sorted by file name (prefix them "01_", "02_" to order).
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -25,6 +26,20 @@ struct PhaseTiming {
   std::string note;
   /// The lane (a process running beside others, eval/pipeline.h) that ran it; empty for a phase that ran alone.
   std::string lane;
+  /// The process that recorded it (0: unknown): a "running" phase whose process is gone is free to claim again.
+  int64_t pid = 0;
+};
+
+/// A phase a lane may run once the phases it reads from are done.
+struct PhaseCandidate {
+  std::string name;
+  std::vector<std::string> after;
+};
+
+/// What claim_phase found.
+struct PhaseClaim {
+  std::string name;      ///< the phase now recorded as running by the caller ("" when none was free)
+  bool waiting = false;  ///< none was free, but one may be once a phase running elsewhere is done
 };
 
 /// Reads <dir>/phases.json (empty when the file does not exist).
@@ -32,6 +47,13 @@ std::vector<PhaseTiming> read_phases(const std::string& dir);
 /// Replaces the phase with the same name, or appends it; rewrites phases.json atomically, holding an exclusive lock
 /// on <dir>/phases.json.lock so that processes recording phases side by side lose no update.
 void record_phase(const std::string& dir, const PhaseTiming& phase);
+/// Under the same lock: the first of `candidates` (in order) that is not done, not running in a live process, not
+/// failed, and whose `after` phases are all done; recorded as running by `lane` and this process. A phase that
+/// failed blocks the candidates after it, which are then neither free nor waited for.
+PhaseClaim claim_phase(const std::string& dir, const std::vector<PhaseCandidate>& candidates, const std::string& lane);
+/// Makes every "running" and "failed" record "interrupted", so that this invocation's lanes may claim them again
+/// (called once before the lanes start: no process of an earlier invocation is running).
+void release_phases(const std::string& dir);
 
 /// The Markdown text of the report for `dir`. Throws mvam::Error when the folder does not exist or a JSON file in it
 /// is malformed (naming the file).
