@@ -504,17 +504,16 @@ void run_lanes(PipelineRun& run) {
                kLanes);
   const core::ChildrenResult r = core::run_children(lanes, {/*stop_others_on_failure=*/false, 0.0});
   if (core::stop_signal() != 0) throw core::Interrupted(core::stop_signal());
+  // Name the phases that failed; a lane that failed outside any phase otherwise.
   std::vector<std::string> failed;
   for (const auto& p : read_phases(run.report_dir))
-    if (p.status == "failed") failed.push_back(p.name);
-  std::vector<std::string> lanes_failed;
-  for (size_t i = 0; i < lanes.size(); ++i)
-    if (r.codes[i] != 0) lanes_failed.push_back(fmt::format("{} (exit {})", lanes[i].label, r.codes[i]));
-  if (!failed.empty() || !lanes_failed.empty())
+    if (p.status == "failed") failed.push_back("phase " + p.name);
+  if (failed.empty())
+    for (size_t i = 0; i < lanes.size(); ++i)
+      if (r.codes[i] != 0) failed.push_back(fmt::format("lane {} (exit {})", lanes[i].label, r.codes[i]));
+  if (!failed.empty())
     throw Error(fmt::format("{}: {} failed (the lines above say why); the other phases are kept: rerun to resume",
-                            run.plan.name,
-                            failed.empty() ? "lane " + fmt::format("{}", fmt::join(lanes_failed, ", "))
-                                           : "phase " + fmt::format("{}", fmt::join(failed, ", "))));
+                            run.plan.name, fmt::join(failed, ", ")));
 }
 
 }  // namespace

@@ -138,14 +138,13 @@ void record_phase(const std::string& dir, const PhaseTiming& phase) {
 PhaseClaim claim_phase(const std::string& dir, const std::vector<PhaseCandidate>& candidates, const std::string& lane) {
   const PhasesLock lock(dir + "/phases.json.lock");
   auto phases = read_phases(dir);
-  std::map<std::string, const PhaseTiming*> by_name;
-  for (const auto& p : phases) by_name[p.name] = &p;
+  // Each phase's status; a running phase whose process is gone was cut short: free again.
+  std::map<std::string, std::string> by_name;
+  for (const auto& p : phases)
+    by_name[p.name] = p.status == "running" && !process_alive(p.pid) ? std::string("interrupted") : p.status;
   const auto status = [&](const std::string& n) {
     const auto it = by_name.find(n);
-    if (it == by_name.end()) return std::string();
-    const PhaseTiming& p = *it->second;
-    // A running phase whose process is gone was cut short: free again.
-    return p.status == "running" && !process_alive(p.pid) ? std::string("interrupted") : p.status;
+    return it == by_name.end() ? std::string() : it->second;
   };
   // Blocked: failed in this invocation, or after a blocked phase (candidates come after what they read from).
   std::map<std::string, bool> blocked;

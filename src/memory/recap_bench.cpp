@@ -70,16 +70,21 @@ std::vector<RecapBenchRow> bench_recap(const MemoryConfig& config, const RecapBe
     if (T >= 2)
       for (int64_t t = 0; t < T; ++t) s.append(frames.select(1, t));
     const at::Tensor x = on(torch::randn({1, P, D}));
+    // One step of each mode: the whole history through the compressor, or one frame appended and the memory read.
+    const auto full_step = [&] { recap(h); };
+    const auto stream_step = [&] {
+      if (T == 1) s.reset();
+      s.append(x);
+      s.memory();
+    };
     // The two modes alternate step by step so that both see the same machine load; run 0 is the warm-up.
     std::vector<double> full, stream;
     for (int64_t r = 0; r <= options.repeats; ++r) {
       auto t0 = Clock::now();
-      at::Tensor g = recap(h).tokens;
+      full_step();
       const double full_ms = ms_since(t0);
       t0 = Clock::now();
-      if (T == 1) s.reset();
-      s.append(x);
-      g = s.memory().tokens;
+      stream_step();
       const double stream_ms = ms_since(t0);
       if (r == 0) continue;
       full.push_back(full_ms);
@@ -87,12 +92,8 @@ std::vector<RecapBenchRow> bench_recap(const MemoryConfig& config, const RecapBe
     }
     if (s.size() != T) throw Error("bench_recap: streaming held " + std::to_string(s.size()) + " frames, expected " +
                                    std::to_string(T));
-    row.full_ops = core::take_op_census([&] { recap(h); }).total.ops;
-    row.stream_ops = core::take_op_census([&] {
-                       if (T == 1) s.reset();
-                       s.append(x);
-                       s.memory();
-                     }).total.ops;
+    row.full_ops = core::take_op_census(full_step).total.ops;
+    row.stream_ops = core::take_op_census(stream_step).total.ops;
 
     row.full_ms = median_ms(full);
     row.stream_ms = median_ms(stream);

@@ -132,16 +132,14 @@ at::Tensor AdaLNDecoderLayerImpl::forward_modulated(const at::Tensor& x, const L
 }
 
 std::vector<LayerModulation> LayerModulation::split_rows(int64_t rows) const {
-  std::vector<LayerModulation> out;
-  auto split = [&](const at::Tensor& t, std::array<at::Tensor, 3> LayerModulation::*field, size_t k) {
-    const std::vector<at::Tensor> parts = t.split(rows, 0);
-    if (out.empty()) out.resize(parts.size());
-    for (size_t i = 0; i < parts.size(); ++i) (out[i].*field)[k] = parts[i];
-  };
+  std::vector<LayerModulation> out(static_cast<size_t>((shift[0].size(0) + rows - 1) / rows));
   for (size_t k = 0; k < 3; ++k) {
-    split(shift[k], &LayerModulation::shift, k);
-    split(scale1[k], &LayerModulation::scale1, k);
-    split(gate[k], &LayerModulation::gate, k);
+    const auto sh = shift[k].split(rows, 0), sc = scale1[k].split(rows, 0), g = gate[k].split(rows, 0);
+    for (size_t i = 0; i < out.size(); ++i) {
+      out[i].shift[k] = sh[i];
+      out[i].scale1[k] = sc[i];
+      out[i].gate[k] = g[i];
+    }
   }
   return out;
 }
