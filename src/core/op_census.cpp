@@ -87,6 +87,9 @@ std::unique_ptr<at::ObserverContext> on_start(const at::RecordFunction& fn) {
     for (size_t d = 1; d < w.size(); ++d) slice *= static_cast<double>(w[d]);
     if (in[6].isBool() && in[6].toBool()) ctx->flops = slice * static_cast<double>(in[0].toTensor().numel());
     else ctx->flops_per_output = slice;
+  } else if (std::strncmp(fn.name(), kKernelOpPrefix, std::strlen(kKernelOpPrefix)) == 0 && !in.empty() &&
+             in.back().isDouble()) {
+    ctx->flops = in.back().toDouble();
   } else {
     return ctx;
   }

@@ -7,6 +7,7 @@
 
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
+#include "memoryvam/nn/fused_attention.h"
 
 namespace mvam::nn {
 
@@ -36,8 +37,8 @@ AttentionMask AttentionMask::repeat_rows(int64_t n) const {
   return m;
 }
 
-at::Tensor scaled_dot_product_attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v,
-                                        const AttentionMask& mask) {
+at::Tensor reference_attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v,
+                               const AttentionMask& mask) {
   const double scale = 1.0 / std::sqrt(static_cast<double>(q.size(-1)));
   at::Tensor scores = torch::matmul(q, k.transpose(-2, -1)) * scale;  // [B, H, N, M]
   if (!mask.defined()) return torch::matmul(torch::softmax(scores, -1), v);
@@ -45,6 +46,15 @@ at::Tensor scaled_dot_product_attention(const at::Tensor& q, const at::Tensor& k
   at::Tensor attn = torch::softmax(scores + mask.bias.to(scores.scalar_type()), -1);
   if (mask.rows_with_keys.defined()) attn = torch::where(mask.rows_with_keys, attn, torch::zeros_like(attn));
   return torch::matmul(attn, v);
+}
+
+at::Tensor scaled_dot_product_attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v,
+                                        const AttentionMask& mask) {
+  // Inference on the CPU takes the fused kernel; training (and every other device) the reference products.
+  const std::vector<KeyBlock> blocks{{k, v, mask.bias}};
+  if (!fused_attention_applies(q, blocks)) return reference_attention(q, k, v, mask);
+  if (mask.defined()) check_shape(mask.bias, {q.size(0), 1, 1, k.size(2)}, "attention mask bias [B, 1, 1, M]");
+  return fused_attention(q, blocks);
 }
 
 at::Tensor scaled_dot_product_attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v,

@@ -10,7 +10,8 @@
 //
 // FLOPs: 2 per multiply-add of aten::mm / addmm / bmm / baddbmm / mv / addmv / dot and of aten::convolution (every
 // conv1d/2d/3d and transposed convolution goes through it), from their shapes; an operator inside one already
-// counted (a convolution's own matrix products) is not counted again. Elementwise work, norms and softmax are not
+// counted (a convolution's own matrix products) is not counted again. memoryvam's own kernels (nn/fused_attention.h)
+// record themselves as operators named "mvam::…" whose last input is their FLOP count, and are counted with it. Elementwise work, norms and softmax are not
 // FLOPs here: they are counted as operators. Bytes: the counted operators' tensor inputs read and output written,
 // once per call (a lower bound on memory traffic: it ignores caches missing and re-reading).
 #include <cstdint>
@@ -19,6 +20,10 @@
 #include <string>
 
 namespace mvam::core {
+
+/// The name prefix of memoryvam's own kernels as operators: RECORD them with their tensor operands followed by
+/// their FLOPs as a double, and a census counts them as it counts a matrix product.
+inline constexpr const char* kKernelOpPrefix = "mvam::";
 
 struct OpTally {
   int64_t ops = 0;   ///< operators the code called (not the ones those call in turn)

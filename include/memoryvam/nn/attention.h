@@ -33,12 +33,17 @@ struct AttentionMask {
 };
 
 /// softmax(q kᵀ / √dh) v over heads. q [B, H, N, dh], k/v [B, H, M, dh], mask [B, M] bool or undefined.
-/// Rows whose keys are all masked out return zeros rather than NaN.
+/// Rows whose keys are all masked out return zeros rather than NaN. Without a gradient to record on the CPU this
+/// is nn::fused_attention (equal to the reference to float rounding); otherwise reference_attention.
 at::Tensor scaled_dot_product_attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v,
                                         const at::Tensor& mask = {});
 /// The same with the mask already prepared.
 at::Tensor scaled_dot_product_attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v,
                                         const AttentionMask& mask);
+
+/// The reference computation: matrix products around a softmax, recording autograd, on any device.
+at::Tensor reference_attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v,
+                               const AttentionMask& mask = {});
 
 /// Keys and values already split into heads: [B, H, M, dh] each.
 struct KeyValue {
