@@ -5,6 +5,7 @@
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
 #include "memoryvam/nn/attention.h"
+#include "memoryvam/nn/few_row_linear.h"
 
 namespace mvam::backbone {
 
@@ -52,8 +53,8 @@ at::Tensor DecoupledCrossAttentionImpl::forward(const at::Tensor& x, const at::T
                                                 const at::Tensor& memory_mask) {
   check_shape(x, {-1, -1, options.query_dim()}, "cross-attention query input");
   check_shape(text, {x.size(0), -1, options.text_dim()}, "text tokens");
-  const at::Tensor q = heads(to_q(x));
-  at::Tensor o = nn::scaled_dot_product_attention(q, heads(to_k(text)), heads(to_v(text)), text_mask);
+  const at::Tensor q = heads(nn::linear(to_q, x));
+  at::Tensor o = nn::scaled_dot_product_attention(q, heads(nn::linear(to_k, text)), heads(nn::linear(to_v, text)), text_mask);
   // The memory branch: skipped (not multiplied by zero) when it cannot contribute, so the output is identical.
   const bool use_memory = has_memory() && memory.defined() && options.memory_scale() != 0.0 &&
                           (!memory_mask.defined() || memory_mask.any().item<bool>());
@@ -61,9 +62,9 @@ at::Tensor DecoupledCrossAttentionImpl::forward(const at::Tensor& x, const at::T
     check_shape(memory, {x.size(0), -1, options.memory_dim()}, "memory tokens G");
     if (memory_mask.defined()) check_shape(memory_mask, {x.size(0), memory.size(1)}, "memory mask");
     o = o + options.memory_scale() *
-                nn::scaled_dot_product_attention(q, heads(to_k_mem(memory)), heads(to_v_mem(memory)), memory_mask);
+                nn::scaled_dot_product_attention(q, heads(nn::linear(to_k_mem, memory)), heads(nn::linear(to_v_mem, memory)), memory_mask);
   }
-  return to_out(merge(o));
+  return nn::linear(to_out, merge(o));
 }
 
 }  // namespace mvam::backbone

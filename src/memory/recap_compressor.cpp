@@ -9,6 +9,7 @@
 #include "memoryvam/core/shape.h"
 #include "memoryvam/nn/embedding.h"
 #include "memoryvam/nn/joint_attention.h"
+#include "memoryvam/nn/few_row_linear.h"
 
 namespace mvam::memory {
 
@@ -39,7 +40,7 @@ nn::KeyValue PerceiverBlockImpl::media_kv(const at::Tensor& media) {
 LatentProjection PerceiverBlockImpl::project_latents(const at::Tensor& latents) {
   check_shape(latents, {-1, -1, options.dim()}, "recap latents");
   const at::Tensor ln = norm_latents(latents);
-  return {attn->split_heads(attn->to_q(ln)), attn->project_kv(ln)};  // [B, H, K, dh] each
+  return {attn->split_heads(nn::linear(attn->to_q, ln)), attn->project_kv(ln)};  // [B, H, K, dh] each
 }
 
 at::Tensor PerceiverBlockImpl::forward(const at::Tensor& latents, const nn::KeyValue& media,
@@ -56,7 +57,7 @@ at::Tensor PerceiverBlockImpl::forward(const at::Tensor& latents, const LatentPr
   // Keys/values: the normalised media tokens and the normalised latents themselves, attended jointly.
   const at::Tensor o = nn::joint_attention(own.q, media, media_mask, own.kv);  // [B, H, K, dh]
   // Residual attention (heads merged back to [B, K, H·dh]), then residual pre-norm FFN.
-  at::Tensor x = latents + attn->to_out(o.transpose(1, 2).reshape({B, K, o.size(1) * o.size(3)}));
+  at::Tensor x = latents + nn::linear(attn->to_out, o.transpose(1, 2).reshape({B, K, o.size(1) * o.size(3)}));
   return x + ff(x);
 }
 
@@ -122,7 +123,7 @@ at::Tensor RecapCompressorImpl::embed_media(const at::Tensor& embeddings, const 
   check_shape(embeddings, {B, T, P, options.d_clip()}, "recap history embeddings");
   check_shape(frame_index, {B, T}, "recap history frame_index");
   // Standardise, project, then add the temporal (per frame) and visual-token (per token slot) encodings.
-  at::Tensor h = input_proj(standardize(embeddings));
+  at::Tensor h = nn::linear(input_proj, standardize(embeddings));
   h = h + temporal_encoding(frame_index.reshape({-1})).to(h.dtype()).view({B, T, 1, d});
   h = h + token_pe.view({1, 1, P, d});
   return h.reshape({B, T * P, d});

@@ -8,6 +8,7 @@
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
 #include "memoryvam/nn/fused_attention.h"
+#include "memoryvam/nn/few_row_linear.h"
 
 namespace mvam::nn {
 
@@ -84,7 +85,7 @@ at::Tensor AttentionImpl::split_heads(const at::Tensor& t) const {
 KeyValue AttentionImpl::project_kv(const at::Tensor& context) {
   const int64_t ctx = options.context_dim() > 0 ? options.context_dim() : options.query_dim();
   check_shape(context, {-1, -1, ctx}, "attention context");
-  return {split_heads(to_k(context)), split_heads(to_v(context))};
+  return {split_heads(linear(to_k, context)), split_heads(linear(to_v, context))};
 }
 
 at::Tensor AttentionImpl::attend(const at::Tensor& x, const KeyValue& kv, const at::Tensor& mask) {
@@ -94,10 +95,10 @@ at::Tensor AttentionImpl::attend(const at::Tensor& x, const KeyValue& kv, const 
 
 at::Tensor AttentionImpl::attend(const at::Tensor& x, const KeyValue& kv, const AttentionMask& mask) {
   check_shape(x, {-1, -1, options.query_dim()}, "attention query input");
-  const at::Tensor q = split_heads(to_q(x));
+  const at::Tensor q = split_heads(linear(to_q, x));
   at::Tensor o = scaled_dot_product_attention(q, kv.k, kv.v, mask);  // [B, H, N, dh]
   o = o.transpose(1, 2).reshape({x.size(0), x.size(1), options.num_heads() * options.head_dim()});
-  return to_out(o);
+  return linear(to_out, o);
 }
 
 at::Tensor AttentionImpl::forward(const at::Tensor& x, const at::Tensor& context, const at::Tensor& mask) {

@@ -6,6 +6,7 @@
 
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
+#include "memoryvam/nn/few_row_linear.h"
 
 namespace mvam::nn {
 
@@ -27,7 +28,7 @@ void TimestepEmbeddingImpl::reset() {
 }
 
 at::Tensor TimestepEmbeddingImpl::forward(const at::Tensor& t) {
-  return fc2(torch::silu(fc1(sinusoidal_embedding(t, options.freq_dim()))));
+  return linear(fc2, torch::silu(linear(fc1, sinusoidal_embedding(t, options.freq_dim()))));
 }
 
 AdaLNModulationImpl::AdaLNModulationImpl(const AdaLNModulationOptions& options_) : options(options_) { reset(); }
@@ -41,7 +42,7 @@ void AdaLNModulationImpl::reset() {
 
 std::vector<at::Tensor> AdaLNModulationImpl::forward(const at::Tensor& cond) {
   check_shape(cond, {-1, options.cond_dim()}, "adaLN condition");
-  return proj(torch::silu(cond)).chunk(options.num_chunks(), 1);
+  return linear(proj, torch::silu(cond)).chunk(options.num_chunks(), 1);
 }
 
 at::Tensor modulate(const at::Tensor& x_normed, const at::Tensor& shift, const at::Tensor& scale) {

@@ -3,6 +3,7 @@
 #include <torch/torch.h>
 
 #include "memoryvam/core/error.h"
+#include "memoryvam/nn/few_row_linear.h"
 
 namespace mvam::nn {
 
@@ -18,7 +19,7 @@ void FeedForwardImpl::reset() {
 
 at::Tensor FeedForwardImpl::forward(const at::Tensor& x) {
   at::Tensor h = options.pre_norm() ? norm(x) : x;
-  return fc2(torch::gelu(fc1(h)));
+  return linear(fc2, torch::gelu(linear(fc1, h)));
 }
 
 }  // namespace mvam::nn

@@ -12,6 +12,10 @@
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
 
+// The vector helpers below are internal and always inlined, so the ABI of passing 32-byte vectors to them, which
+// GCC and Clang warn about where AVX is off, never applies.
+#pragma GCC diagnostic ignored "-Wpsabi"
+
 namespace mvam::nn {
 
 namespace {
@@ -20,43 +24,79 @@ constexpr int64_t kMaxHeadDim = 128;
 constexpr const char* kOpName = "mvam::fused_attention";  // core::kKernelOpPrefix + its own name
 constexpr float kNegInf = -std::numeric_limits<float>::infinity();
 
-// Eight floats in one vector (GCC/Clang vector extensions): one AVX register where the AVX2 clone runs, two SSE
-// registers elsewhere; the same code serves both.
-using V8 = float __attribute__((vector_size(32)));
-using V8i = int32_t __attribute__((vector_size(32)));
+// Eight or sixteen floats in one vector (GCC/Clang vector extensions). The same code is compiled three times:
+// for AVX-512 (sixteen lanes, one register), for AVX2 + FMA (eight lanes, one register) and portably (eight lanes
+// in two SSE registers); attend() takes the widest the CPU has.
+using F8 = float __attribute__((vector_size(32)));
+using I8 = int32_t __attribute__((vector_size(32)));
+using F16 = float __attribute__((vector_size(64)));
+using I16 = int32_t __attribute__((vector_size(64)));
+
+template <class Vec> struct VecTraits;
+// rows: query rows that share one pass over the keys and values, so that each key row and value row is loaded once
+// for all of them, which is what matters once M keys outgrow the caches (the paper's Recap reads 2.5 MB of keys and
+// values per layer and step). chunk: output vectors per row accumulated at once. Both sized so that the
+// accumulators fit the registers: 16 of AVX2 (4 rows × 2), 32 of AVX-512 (16 rows × 1).
+template <> struct VecTraits<F8> {
+  static constexpr int lanes = 8, rows = 4, chunk = 2;
+  using Int = I8;
+};
+template <> struct VecTraits<F16> {
+  static constexpr int lanes = 16, rows = 4, chunk = 2;
+  using Int = I16;
+};
+constexpr int kMaxRowsPerPass = 16;
+
+// Scores are padded to a multiple of the widest vector, so every variant's exponential pass reads whole vectors.
+constexpr int64_t kScorePad = 16;
 
 #define MVAM_INLINE inline __attribute__((always_inline))
 
-MVAM_INLINE V8 load8(const float* p) {
-  V8 r;
+template <class Vec>
+MVAM_INLINE Vec load(const float* p) {
+  Vec r;
   std::memcpy(&r, p, sizeof r);
   return r;
 }
 
-MVAM_INLINE void store8(float* p, V8 x) { std::memcpy(p, &x, sizeof x); }
+template <class Vec>
+MVAM_INLINE void store(float* p, Vec x) {
+  std::memcpy(p, &x, sizeof x);
+}
 
-MVAM_INLINE float sum8(V8 x) { return ((x[0] + x[4]) + (x[1] + x[5])) + ((x[2] + x[6]) + (x[3] + x[7])); }
+// The lanes' sum as a pairwise tree, in the same order on every call.
+template <class Vec>
+MVAM_INLINE float sum(Vec x) {
+  constexpr int L = VecTraits<Vec>::lanes;
+  float a[L];
+  std::memcpy(a, &x, sizeof a);
+  for (int w = L / 2; w >= 1; w /= 2)
+    for (int i = 0; i < w; ++i) a[i] += a[i + w];
+  return a[0];
+}
 
 // e^x for x ≤ 0 (scores less their maximum): Cephes' expf (range reduction by ln 2, degree-6 polynomial, within
 // 2 ulp), exactly 0 below −87 and for −inf, as the softmax's masked keys need.
-MVAM_INLINE V8 exp8(V8 x) {
-  const V8i keep = x >= -87.0f;
-  x = x < -87.0f ? V8{} - 87.0f : x;
-  const V8 fx = x * 1.44269504088896341f + 0.5f;
-  V8 n = __builtin_convertvector(__builtin_convertvector(fx, V8i), V8);
+template <class Vec>
+MVAM_INLINE Vec exp_nonpositive(Vec x) {
+  using Int = typename VecTraits<Vec>::Int;
+  const Int keep = x >= -87.0f;
+  x = x < -87.0f ? Vec{} - 87.0f : x;
+  const Vec fx = x * 1.44269504088896341f + 0.5f;
+  Vec n = __builtin_convertvector(__builtin_convertvector(fx, Int), Vec);
   n = n > fx ? n - 1.0f : n;  // floor (the conversion truncates towards 0)
   x = x - n * 0.693359375f + n * 2.12194440e-4f;
-  V8 y = 1.9875691500e-4f * x + 1.3981999507e-3f;
+  Vec y = 1.9875691500e-4f * x + 1.3981999507e-3f;
   y = y * x + 8.3334519073e-3f;
   y = y * x + 4.1665795894e-2f;
   y = y * x + 1.6666665459e-1f;
   y = y * x + 5.0000001201e-1f;
   y = y * x * x + x + 1.0f;
-  const V8i pow2_bits = (__builtin_convertvector(n, V8i) + 127) << 23;
-  V8 pow2;
+  const Int pow2_bits = (__builtin_convertvector(n, Int) + 127) << 23;
+  Vec pow2;
   std::memcpy(&pow2, &pow2_bits, sizeof pow2);
   y = y * pow2;
-  V8i bits;
+  Int bits;
   std::memcpy(&bits, &y, sizeof bits);
   bits &= keep;
   std::memcpy(&y, &bits, sizeof y);
@@ -72,79 +112,119 @@ struct HeadTask {
   int64_t N, M;
   const float* const* keys;    // [M] rows of dh floats
   const float* const* values;  // [M]
-  const float* bias;           // [M8]: the additive mask, −inf past M
-  float* scores;               // [M8] scratch
+  const float* bias;           // [M padded to kScorePad]: the additive mask, −inf past M
+  float* scores;               // [kMaxRowsPerPass, M padded] scratch
   float scale;
 };
 
-// V = dh / 8 vectors per row.
-template <int V>
-MVAM_INLINE void attend_rows(const HeadTask& t) {
-  const int64_t M8 = (t.M + 7) / 8 * 8;
-  float* s = t.scores;
-  for (int64_t i = 0; i < t.N; ++i) {
-    V8 q[V];
-    for (int d = 0; d < V; ++d) q[d] = load8(t.q + i * t.q_row + 8 * d);
-    // Scores, scaled after the dot product as the reference scales its product.
-    float max = kNegInf;
-    for (int64_t j = 0; j < t.M; ++j) {
-      const float* k = t.keys[j];
-      V8 acc = q[0] * load8(k);
-      for (int d = 1; d < V; ++d) acc += q[d] * load8(k + 8 * d);
-      const float score = sum8(acc) * t.scale + t.bias[j];
-      s[j] = score;
-      max = score > max ? score : max;
+// Rows i0 … i0 + R − 1 of a head whose rows are V vectors wide. Every output element sums its keys in key order,
+// whatever R is, so the result does not depend on how rows are grouped.
+template <class Vec, int V, int R>
+MVAM_INLINE void attend_row_group(const HeadTask& t, int64_t i0) {
+  constexpr int L = VecTraits<Vec>::lanes;
+  const int64_t padded = (t.M + kScorePad - 1) / kScorePad * kScorePad;
+  const float* q[R];
+  float* s[R];
+  float max[R];
+  for (int r = 0; r < R; ++r) {
+    q[r] = t.q + (i0 + r) * t.q_row;
+    s[r] = t.scores + r * padded;
+    max[r] = kNegInf;
+  }
+  // Scores, scaled after the dot product as the reference scales its product.
+  for (int64_t j = 0; j < t.M; ++j) {
+    const float* k = t.keys[j];
+    // The key rows stream from memory once they outgrow the caches; ask for the one 8 ahead.
+    if (j + 8 < t.M)
+      for (int d = 0; d < V * L; d += 16) __builtin_prefetch(t.keys[j + 8] + d);
+    Vec acc[R];
+    const Vec k0 = load<Vec>(k);
+    for (int r = 0; r < R; ++r) acc[r] = load<Vec>(q[r]) * k0;
+    for (int d = 1; d < V; ++d) {
+      const Vec kd = load<Vec>(k + L * d);
+      for (int r = 0; r < R; ++r) acc[r] += load<Vec>(q[r] + L * d) * kd;
     }
-    float* o = t.out + i * t.out_row;
-    V8 acc[V];
-    for (int d = 0; d < V; ++d) acc[d] = V8{};
-    if (max != kNegInf) {
-      // Softmax weights, eight keys per exponential; the padding past M is −inf and weighs 0.
-      for (int64_t j = t.M; j < M8; ++j) s[j] = kNegInf;
-      V8 total = V8{};
-      for (int64_t j = 0; j < M8; j += 8) {
-        const V8 e = exp8(load8(s + j) - max);
-        store8(s + j, e);
-        total += e;
-      }
-      const float inv = 1.0f / sum8(total);
-      for (int64_t j = 0; j < t.M; ++j) {
-        const float p = s[j] * inv;
-        const float* v = t.values[j];
-        for (int d = 0; d < V; ++d) acc[d] += p * load8(v + 8 * d);
-      }
-    }  // else every key is masked: the row is zeros, as in the reference
-    for (int d = 0; d < V; ++d) store8(o + 8 * d, acc[d]);
+    for (int r = 0; r < R; ++r) {
+      const float score = sum(acc[r]) * t.scale + t.bias[j];
+      s[r][j] = score;
+      max[r] = score > max[r] ? score : max[r];
+    }
+  }
+  // Softmax weights, one exponential per vector of keys; the padding past M is −inf and weighs 0. A row whose
+  // keys are all masked weighs every key 0, so its output is zeros, as in the reference.
+  for (int r = 0; r < R; ++r) {
+    for (int64_t j = t.M; j < padded; ++j) s[r][j] = kNegInf;
+    if (max[r] == kNegInf) {
+      for (int64_t j = 0; j < padded; ++j) s[r][j] = 0.0f;
+      continue;
+    }
+    Vec total = Vec{};
+    for (int64_t j = 0; j < padded; j += L) {
+      const Vec e = exp_nonpositive(load<Vec>(s[r] + j) - max[r]);
+      store(s[r] + j, e);
+      total += e;
+    }
+    const float inv = 1.0f / sum(total);
+    for (int64_t j = 0; j < padded; j += L) store(s[r] + j, load<Vec>(s[r] + j) * inv);
+  }
+  // Output rows, `chunk` vectors of dh at a time, each value row's slice loaded once for all R rows.
+  constexpr int C = VecTraits<Vec>::chunk;
+  for (int c = 0; c < V; c += C) {
+    const int width = c + C <= V ? C : V - c;
+    Vec acc[R][C];
+    for (int r = 0; r < R; ++r)
+      for (int u = 0; u < C; ++u) acc[r][u] = Vec{};
+    for (int64_t j = 0; j < t.M; ++j) {
+      const float* v = t.values[j] + L * c;
+      if (j + 8 < t.M) __builtin_prefetch(t.values[j + 8] + L * c);
+      Vec vu[C];
+      for (int u = 0; u < C; ++u) vu[u] = u < width ? load<Vec>(v + L * u) : Vec{};
+      for (int r = 0; r < R; ++r)
+        for (int u = 0; u < C; ++u) acc[r][u] += s[r][j] * vu[u];
+    }
+    for (int r = 0; r < R; ++r)
+      for (int u = 0; u < width; ++u) store(t.out + (i0 + r) * t.out_row + L * (c + u), acc[r][u]);
   }
 }
 
-// attend_rows<v> for the row width v (1 … 16 vectors) of this task.
-template <int... Vs>
+template <class Vec, int V>
+MVAM_INLINE void attend_rows(const HeadTask& t) {
+  constexpr int P = VecTraits<Vec>::rows;
+  int64_t i = 0;
+  for (; i + P <= t.N; i += P) attend_row_group<Vec, V, P>(t, i);
+  if constexpr (P > 4)
+    for (; i + 4 <= t.N; i += 4) attend_row_group<Vec, V, 4>(t, i);
+  for (; i < t.N; ++i) attend_row_group<Vec, V, 1>(t, i);
+}
+
+// attend_rows<Vec, v> for the row width v (1 … kMaxHeadDim / lanes vectors) of this task.
+template <class Vec, int... Vs>
 MVAM_INLINE void attend_rows_of_width(int v, const HeadTask& t, std::integer_sequence<int, Vs...>) {
-  (void)((v == Vs + 1 ? (attend_rows<Vs + 1>(t), true) : false) || ...);
+  (void)((v == Vs + 1 ? (attend_rows<Vec, Vs + 1>(t), true) : false) || ...);
 }
 
-using WidthSequence = std::make_integer_sequence<int, kMaxHeadDim / 8>;
-
-void attend_portable(int v, const HeadTask& t) { attend_rows_of_width(v, t, WidthSequence{}); }
-
-#if defined(__x86_64__) || defined(__i386__)
-// The same code compiled for AVX2 and FMA, taken where the CPU has them (every x86-64 CPU since 2013–2015).
-__attribute__((target("avx2,fma"))) void attend_avx2(int v, const HeadTask& t) {
-  attend_rows_of_width(v, t, WidthSequence{});
+template <class Vec>
+MVAM_INLINE void attend_with(int64_t dh, const HeadTask& t) {
+  constexpr int L = VecTraits<Vec>::lanes;
+  attend_rows_of_width<Vec>(static_cast<int>(dh / L), t, std::make_integer_sequence<int, kMaxHeadDim / L>{});
 }
 
-bool cpu_has_avx2() {
-  static const bool has = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-  return has;
-}
+void attend_portable(int64_t dh, const HeadTask& t) { attend_with<F8>(dh, t); }
+
+#if defined(__x86_64__)
+__attribute__((target("avx2,fma"))) void attend_avx2(int64_t dh, const HeadTask& t) { attend_with<F8>(dh, t); }
+__attribute__((target("avx512f"))) void attend_avx512(int64_t dh, const HeadTask& t) { attend_with<F16>(dh, t); }
 #endif
 
-void attend(int v, const HeadTask& t) {
-#if defined(__x86_64__) || defined(__i386__)
-  if (cpu_has_avx2()) return attend_avx2(v, t);
+// The widest variant this CPU runs for rows of dh floats (AVX-512 needs dh to be a multiple of 16).
+void attend(int64_t dh, const HeadTask& t) {
+#if defined(__x86_64__)
+  static const bool avx512 = __builtin_cpu_supports("avx512f");
+  static const bool avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+  if (avx512 && dh % 16 == 0) return attend_avx512(dh, t);
+  if (avx2) return attend_avx2(dh, t);
 #endif
-  attend_portable(v, t);
+  attend_portable(dh, t);
 }
 
 // A block's mask as one float bias row per batch row: [B, M], or undefined.
@@ -189,7 +269,7 @@ at::Tensor fused_attention(const at::Tensor& q, const std::vector<KeyBlock>& blo
     biases.push_back(bias_rows(blocks[i].mask, B, blocks[i].k.size(2), i));
     M += blocks[i].k.size(2);
   }
-  const int64_t M8 = (M + 7) / 8 * 8;
+  const int64_t padded = (M + kScorePad - 1) / kScorePad * kScorePad;
   // An operator to a profiler or a census (core/op_census.h), with its two products' FLOPs as the last input.
   at::RecordFunction record(at::RecordScope::FUNCTION);
   std::vector<c10::IValue> recorded;
@@ -206,7 +286,6 @@ at::Tensor fused_attention(const at::Tensor& q, const std::vector<KeyBlock>& blo
   }
   at::Tensor out = torch::empty({B, N, H, dh}, q.options());
   const float scale = static_cast<float>(1.0 / std::sqrt(static_cast<double>(dh)));
-  const int v = static_cast<int>(dh / 8);
   float* out_data = out.data_ptr<float>();
   const float* q_data = q.data_ptr<float>();
 
@@ -214,7 +293,7 @@ at::Tensor fused_attention(const at::Tensor& q, const std::vector<KeyBlock>& blo
   const int64_t grain = std::max<int64_t>(1, 16384 / std::max<int64_t>(1, N * M * dh));
   at::parallel_for(0, B * H, grain, [&](int64_t begin, int64_t end) {
     std::vector<const float*> keys(static_cast<size_t>(M)), values(static_cast<size_t>(M));
-    std::vector<float> bias(static_cast<size_t>(M8), kNegInf), scores(static_cast<size_t>(M8));
+    std::vector<float> bias(static_cast<size_t>(padded), kNegInf), scores(static_cast<size_t>(kMaxRowsPerPass * padded));
     for (int64_t g = begin; g < end; ++g) {
       const int64_t b = g / H, h = g % H;
       int64_t j = 0;
@@ -232,7 +311,7 @@ at::Tensor fused_attention(const at::Tensor& q, const std::vector<KeyBlock>& blo
       }
       const HeadTask task{q_data + b * q.stride(0) + h * q.stride(1), q.stride(2), out_data + (b * N * H + h) * dh,
                           H * dh, N, M, keys.data(), values.data(), bias.data(), scores.data(), scale};
-      attend(v, task);
+      attend(dh, task);
     }
   });
   at::Tensor result = out.permute({0, 2, 1, 3});

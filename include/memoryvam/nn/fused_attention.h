@@ -5,8 +5,9 @@
 // tiny here — an 8-frame temporal attention is 64 GEMMs of 8 × 32 × 8 — so libtorch pays for the strided copies
 // that fold [B, H] into a batch, one BLAS call per head, a score tensor, a softmax and a mask add; measured on the
 // small preset's UNet, 1.8 ms of its backbone's 11.6 ms went to 2 MFLOP of attention products. This kernel reads
-// q, k and v where they lie, keeps each row's scores in a scratch line, takes one vectorised exponential per 8 keys
-// and accumulates the output row in registers.
+// q, k and v where they lie, four query rows at a time (each key and value row loaded once for the four), keeps the
+// rows' scores in a scratch line, takes one vectorised exponential per vector of keys and accumulates the output
+// rows in registers. Compiled for AVX-512, AVX2 + FMA and plain SSE; the widest the CPU has runs.
 //
 //   if (mvam::nn::fused_attention_applies(q, {{k, v, mask}}))
 //     o = mvam::nn::fused_attention(q, {{k, v, mask}});   // [B, H, N, dh]
