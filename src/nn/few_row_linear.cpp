@@ -8,6 +8,7 @@
 #include <torch/torch.h>
 
 #include "memoryvam/core/error.h"
+#include "nn/simd.h"
 
 namespace mvam::nn {
 
@@ -16,10 +17,10 @@ namespace {
 constexpr const char* kLinearOpName = "mvam::few_row_linear";  // core::kKernelOpPrefix + its own name
 
 #if defined(__x86_64__)
-// Sixteen floats: one AVX-512 register.
-using F16 = float __attribute__((vector_size(64)));
+using simd::F16;
 
-// The helpers are AVX-512 code too: they only ever inline into few_row_linear_avx512.
+// The helpers are AVX-512 code too (they pass 64-byte vectors among themselves, which needs the target on both
+// sides of a call); they only ever inline into few_row_linear_avx512.
 #define MVAM_LINEAR_INLINE inline __attribute__((always_inline, target("avx512f")))
 
 MVAM_LINEAR_INLINE F16 load16(const float* p) {

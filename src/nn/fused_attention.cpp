@@ -11,10 +11,7 @@
 
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
-
-// The vector helpers below are internal and always inlined, so the ABI of passing 32-byte vectors to them, which
-// GCC and Clang warn about where AVX is off, never applies.
-#pragma GCC diagnostic ignored "-Wpsabi"
+#include "nn/simd.h"
 
 namespace mvam::nn {
 
@@ -24,13 +21,13 @@ constexpr int64_t kMaxHeadDim = 128;
 constexpr const char* kOpName = "mvam::fused_attention";  // core::kKernelOpPrefix + its own name
 constexpr float kNegInf = -std::numeric_limits<float>::infinity();
 
-// Eight or sixteen floats in one vector (GCC/Clang vector extensions). The same code is compiled three times:
-// for AVX-512 (sixteen lanes, one register), for AVX2 + FMA (eight lanes, one register) and portably (eight lanes
-// in two SSE registers); attend() takes the widest the CPU has.
-using F8 = float __attribute__((vector_size(32)));
-using I8 = int32_t __attribute__((vector_size(32)));
-using F16 = float __attribute__((vector_size(64)));
-using I16 = int32_t __attribute__((vector_size(64)));
+// The same code is compiled three times: for AVX-512 (sixteen lanes, one register), for AVX2 + FMA (eight lanes,
+// one register) and portably (eight lanes in two SSE registers); attend() takes the widest the CPU has.
+using simd::F16;
+using simd::F8;
+using simd::load;
+using simd::store;
+using simd::sum;
 
 template <class Vec> struct VecTraits;
 // rows: query rows that share one pass over the keys and values, so that each key row and value row is loaded once
@@ -39,41 +36,18 @@ template <class Vec> struct VecTraits;
 // accumulators fit the registers: 16 of AVX2 (4 rows × 2), 32 of AVX-512 (16 rows × 1).
 template <> struct VecTraits<F8> {
   static constexpr int lanes = 8, rows = 4, chunk = 2;
-  using Int = I8;
+  using Int = simd::I8;
 };
 template <> struct VecTraits<F16> {
   static constexpr int lanes = 16, rows = 4, chunk = 2;
-  using Int = I16;
+  using Int = simd::I16;
 };
 constexpr int kMaxRowsPerPass = 16;
 
 // Scores are padded to a multiple of the widest vector, so every variant's exponential pass reads whole vectors.
 constexpr int64_t kScorePad = 16;
 
-#define MVAM_INLINE inline __attribute__((always_inline))
-
-template <class Vec>
-MVAM_INLINE Vec load(const float* p) {
-  Vec r;
-  std::memcpy(&r, p, sizeof r);
-  return r;
-}
-
-template <class Vec>
-MVAM_INLINE void store(float* p, Vec x) {
-  std::memcpy(p, &x, sizeof x);
-}
-
-// The lanes' sum as a pairwise tree, in the same order on every call.
-template <class Vec>
-MVAM_INLINE float sum(Vec x) {
-  constexpr int L = VecTraits<Vec>::lanes;
-  float a[L];
-  std::memcpy(a, &x, sizeof a);
-  for (int w = L / 2; w >= 1; w /= 2)
-    for (int i = 0; i < w; ++i) a[i] += a[i + w];
-  return a[0];
-}
+#define MVAM_INLINE MVAM_SIMD_INLINE
 
 // e^x for x ≤ 0 (scores less their maximum): Cephes' expf (range reduction by ln 2, degree-6 polynomial, within
 // 2 ulp), exactly 0 below −87 and for −inf, as the softmax's masked keys need.
@@ -216,13 +190,13 @@ __attribute__((target("avx2,fma"))) void attend_avx2(int64_t dh, const HeadTask&
 __attribute__((target("avx512f"))) void attend_avx512(int64_t dh, const HeadTask& t) { attend_with<F16>(dh, t); }
 #endif
 
-// The widest variant this CPU runs for rows of dh floats (AVX-512 needs dh to be a multiple of 16).
-void attend(int64_t dh, const HeadTask& t) {
+// The widest variant this CPU runs for rows of dh floats (AVX-512 needs dh to be a multiple of 16), at most `limit`.
+void attend(int64_t dh, const HeadTask& t, SimdLimit limit) {
 #if defined(__x86_64__)
   static const bool avx512 = __builtin_cpu_supports("avx512f");
   static const bool avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-  if (avx512 && dh % 16 == 0) return attend_avx512(dh, t);
-  if (avx2) return attend_avx2(dh, t);
+  if (limit == SimdLimit::kWidest && avx512 && dh % 16 == 0) return attend_avx512(dh, t);
+  if (limit != SimdLimit::kPortable && avx2) return attend_avx2(dh, t);
 #endif
   attend_portable(dh, t);
 }
@@ -254,7 +228,7 @@ bool fused_attention_applies(const at::Tensor& q, const std::vector<KeyBlock>& b
   return !(wants_grad && at::GradMode::is_enabled());
 }
 
-at::Tensor fused_attention(const at::Tensor& q, const std::vector<KeyBlock>& blocks) {
+at::Tensor fused_attention(const at::Tensor& q, const std::vector<KeyBlock>& blocks, SimdLimit limit) {
   if (!fused_attention_applies(q, blocks))
     throw Error("fused attention: needs float32 CPU tensors [B, H, N, dh] with dh a multiple of 8 up to " +
                 std::to_string(kMaxHeadDim) + ", unit stride along dh, and no gradient to record "
@@ -311,7 +285,7 @@ at::Tensor fused_attention(const at::Tensor& q, const std::vector<KeyBlock>& blo
       }
       const HeadTask task{q_data + b * q.stride(0) + h * q.stride(1), q.stride(2), out_data + (b * N * H + h) * dh,
                           H * dh, N, M, keys.data(), values.data(), bias.data(), scores.data(), scale};
-      attend(dh, task);
+      attend(dh, task, limit);
     }
   });
   at::Tensor result = out.permute({0, 2, 1, 3});

@@ -15,6 +15,7 @@ using mvam::nn::fused_attention;
 using mvam::nn::fused_attention_applies;
 using mvam::nn::KeyBlock;
 using mvam::nn::reference_attention;
+using mvam::nn::SimdLimit;
 
 // [B, H, L, dh] laid out as the attention's split_heads leaves it: a transposed view of [B, L, H, dh].
 at::Tensor heads(int64_t B, int64_t H, int64_t L, int64_t dh) {
@@ -39,11 +40,16 @@ TEST(FusedAttention, EqualsTheReferenceForEveryHeadWidthAndKeyCount) {
         const at::Tensor q = heads(B, H, N, dh), k = heads(B, H, M, dh), v = heads(B, H, M, dh);
         const at::Tensor mask = random_mask(B, M, /*with_empty_row=*/M > 1);
         SCOPED_TRACE("dh " + std::to_string(dh) + ", M " + std::to_string(M) + ", N " + std::to_string(N));
-        const at::Tensor o = fused_attention(q, {{k, v, mask}});
-        ASSERT_EQ(o.sizes(), (std::vector<int64_t>{B, H, N, dh}));
-        EXPECT_TRUE(o.transpose(1, 2).is_contiguous()) << "heads merge back without a copy";
-        EXPECT_TRUE(mvam::test::all_close(o, reference_attention(q, k, v, AttentionMask::from(mask)), 2e-6, 2e-6));
-        EXPECT_TRUE(mvam::test::all_close(fused_attention(q, {{k, v, {}}}), reference_attention(q, k, v), 2e-6, 2e-6));
+        const at::Tensor expected = reference_attention(q, k, v, AttentionMask::from(mask));
+        const at::Tensor unmasked = reference_attention(q, k, v);
+        // The CPU's widest variant, and the narrower ones other CPUs run.
+        for (const SimdLimit limit : {SimdLimit::kWidest, SimdLimit::kAvx2, SimdLimit::kPortable}) {
+          const at::Tensor o = fused_attention(q, {{k, v, mask}}, limit);
+          ASSERT_EQ(o.sizes(), (std::vector<int64_t>{B, H, N, dh}));
+          EXPECT_TRUE(o.transpose(1, 2).is_contiguous()) << "heads merge back without a copy";
+          EXPECT_TRUE(mvam::test::all_close(o, expected, 2e-6, 2e-6)) << static_cast<int>(limit);
+          EXPECT_TRUE(mvam::test::all_close(fused_attention(q, {{k, v, {}}}, limit), unmasked, 2e-6, 2e-6));
+        }
       }
 }
 

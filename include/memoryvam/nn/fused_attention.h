@@ -32,9 +32,14 @@ struct KeyBlock {
 /// along dh, and no gradient to record (grad mode off, or no operand requires one).
 bool fused_attention_applies(const at::Tensor& q, const std::vector<KeyBlock>& blocks);
 
+/// The widest instruction set the kernel may use: the CPU's widest by default; the narrower ones are what other
+/// CPUs run, so tests can check them here too.
+enum class SimdLimit { kWidest, kAvx2, kPortable };
+
 /// softmax(q kᵀ / √dh + mask) v, the softmax taken over every block's keys together. q [B, H, N, dh]. A row whose
 /// keys are all masked gives zeros, as the reference does. Returns [B, H, N, dh], a view of [B, N, H, dh] memory,
 /// so merging the heads back to [B, N, H·dh] is free.
-at::Tensor fused_attention(const at::Tensor& q, const std::vector<KeyBlock>& blocks);
+at::Tensor fused_attention(const at::Tensor& q, const std::vector<KeyBlock>& blocks,
+                           SimdLimit limit = SimdLimit::kWidest);
 
 }  // namespace mvam::nn
