@@ -32,6 +32,8 @@ MVAM_SIMD_INLINE void store(float* p, Vec x) {
 }
 
 // The lanes' sum by halving (lane i + lane i + L/2, …), the same order on every call and in every variant.
+// __builtin_shufflevector needs Clang or GCC ≥ 12; older GCCs sum through memory in the same order.
+#if defined(__clang__) || (defined(__GNUC__) && __GNUC__ >= 12)
 MVAM_SIMD_INLINE float sum(F8 x) {
   const F4 a = __builtin_shufflevector(x, x, 0, 1, 2, 3) + __builtin_shufflevector(x, x, 4, 5, 6, 7);
   return (a[0] + a[2]) + (a[1] + a[3]);
@@ -41,5 +43,16 @@ MVAM_SIMD_INLINE float sum(F16 x) {
   return sum(F8(__builtin_shufflevector(x, x, 0, 1, 2, 3, 4, 5, 6, 7) +
                 __builtin_shufflevector(x, x, 8, 9, 10, 11, 12, 13, 14, 15)));
 }
+#else
+template <class Vec>
+MVAM_SIMD_INLINE float sum(Vec x) {
+  constexpr int L = sizeof(Vec) / sizeof(float);
+  float a[L];
+  std::memcpy(a, &x, sizeof a);
+  for (int w = L / 2; w >= 1; w /= 2)
+    for (int i = 0; i < w; ++i) a[i] += a[i + w];
+  return a[0];
+}
+#endif
 
 }  // namespace mvam::nn::simd
