@@ -30,29 +30,29 @@ using simd::store;
 using simd::sum;
 
 template <class Vec> struct VecTraits;
-// rows: query rows that share one pass over the keys and values, so that each key row and value row is loaded once
-// for all of them, which is what matters once M keys outgrow the caches (the paper's Recap reads 2.5 MB of keys and
-// values per layer and step). chunk: output vectors per row accumulated at once. Both sized so that the
-// accumulators fit the registers: 16 of AVX2 (4 rows × 2), 32 of AVX-512 (16 rows × 1).
 template <> struct VecTraits<F8> {
-  static constexpr int lanes = 8, rows = 4, chunk = 2;
+  static constexpr int lanes = 8;
   using Int = simd::I8;
 };
 template <> struct VecTraits<F16> {
-  static constexpr int lanes = 16, rows = 4, chunk = 2;
+  static constexpr int lanes = 16;
   using Int = simd::I16;
 };
-constexpr int kMaxRowsPerPass = 16;
+
+// Query rows that share one pass over the keys and values, so that each key row and value row is loaded once for
+// all of them (the paper's Recap reads 2.5 MB of keys and values per layer and step), and output vectors per row
+// accumulated at once: 4 × 2 accumulators fit AVX2's 16 registers. On AVX-512, 8 or 16 rows were slower at the
+// Recap's shape (383 and 380 against 323 µs per call, 2026-12-22).
+constexpr int kRowsPerPass = 4;
+constexpr int kChunk = 2;
 
 // Scores are padded to a multiple of the widest vector, so every variant's exponential pass reads whole vectors.
 constexpr int64_t kScorePad = 16;
 
-#define MVAM_INLINE MVAM_SIMD_INLINE
-
 // e^x for x ≤ 0 (scores less their maximum): Cephes' expf (range reduction by ln 2, degree-6 polynomial, within
 // 2 ulp), exactly 0 below −87 and for −inf, as the softmax's masked keys need.
 template <class Vec>
-MVAM_INLINE Vec exp_nonpositive(Vec x) {
+MVAM_SIMD_INLINE Vec exp_nonpositive(Vec x) {
   using Int = typename VecTraits<Vec>::Int;
   const Int keep = x >= -87.0f;
   x = x < -87.0f ? Vec{} - 87.0f : x;
@@ -87,14 +87,14 @@ struct HeadTask {
   const float* const* keys;    // [M] rows of dh floats
   const float* const* values;  // [M]
   const float* bias;           // [M padded to kScorePad]: the additive mask, −inf past M
-  float* scores;               // [kMaxRowsPerPass, M padded] scratch
+  float* scores;               // [kRowsPerPass, M padded] scratch
   float scale;
 };
 
 // Rows i0 … i0 + R − 1 of a head whose rows are V vectors wide. Every output element sums its keys in key order,
 // whatever R is, so the result does not depend on how rows are grouped.
 template <class Vec, int V, int R>
-MVAM_INLINE void attend_row_group(const HeadTask& t, int64_t i0) {
+MVAM_SIMD_INLINE void attend_row_group(const HeadTask& t, int64_t i0) {
   constexpr int L = VecTraits<Vec>::lanes;
   const int64_t padded = (t.M + kScorePad - 1) / kScorePad * kScorePad;
   const float* q[R];
@@ -141,8 +141,8 @@ MVAM_INLINE void attend_row_group(const HeadTask& t, int64_t i0) {
     const float inv = 1.0f / sum(total);
     for (int64_t j = 0; j < padded; j += L) store(s[r] + j, load<Vec>(s[r] + j) * inv);
   }
-  // Output rows, `chunk` vectors of dh at a time, each value row's slice loaded once for all R rows.
-  constexpr int C = VecTraits<Vec>::chunk;
+  // Output rows, kChunk vectors of dh at a time, each value row's slice loaded once for all R rows.
+  constexpr int C = kChunk;
   for (int c = 0; c < V; c += C) {
     const int width = c + C <= V ? C : V - c;
     Vec acc[R][C];
@@ -162,23 +162,20 @@ MVAM_INLINE void attend_row_group(const HeadTask& t, int64_t i0) {
 }
 
 template <class Vec, int V>
-MVAM_INLINE void attend_rows(const HeadTask& t) {
-  constexpr int P = VecTraits<Vec>::rows;
+MVAM_SIMD_INLINE void attend_rows(const HeadTask& t) {
   int64_t i = 0;
-  for (; i + P <= t.N; i += P) attend_row_group<Vec, V, P>(t, i);
-  if constexpr (P > 4)
-    for (; i + 4 <= t.N; i += 4) attend_row_group<Vec, V, 4>(t, i);
+  for (; i + kRowsPerPass <= t.N; i += kRowsPerPass) attend_row_group<Vec, V, kRowsPerPass>(t, i);
   for (; i < t.N; ++i) attend_row_group<Vec, V, 1>(t, i);
 }
 
 // attend_rows<Vec, v> for the row width v (1 … kMaxHeadDim / lanes vectors) of this task.
 template <class Vec, int... Vs>
-MVAM_INLINE void attend_rows_of_width(int v, const HeadTask& t, std::integer_sequence<int, Vs...>) {
+MVAM_SIMD_INLINE void attend_rows_of_width(int v, const HeadTask& t, std::integer_sequence<int, Vs...>) {
   (void)((v == Vs + 1 ? (attend_rows<Vec, Vs + 1>(t), true) : false) || ...);
 }
 
 template <class Vec>
-MVAM_INLINE void attend_with(int64_t dh, const HeadTask& t) {
+MVAM_SIMD_INLINE void attend_with(int64_t dh, const HeadTask& t) {
   constexpr int L = VecTraits<Vec>::lanes;
   attend_rows_of_width<Vec>(static_cast<int>(dh / L), t, std::make_integer_sequence<int, kMaxHeadDim / L>{});
 }
@@ -207,7 +204,7 @@ at::Tensor bias_rows(const at::Tensor& mask, int64_t B, int64_t M, size_t index)
   if (mask.numel() != B * M)
     throw Error("fused attention: block " + std::to_string(index) + " mask has " + std::to_string(mask.numel()) +
                 " elements, expected B × M = " + std::to_string(B * M) + " ([B, M] or [B, 1, 1, M])");
-  if (mask.scalar_type() == torch::kBool)
+  if (!at::isFloatingType(mask.scalar_type()))  // bool or 0/1: true = attend
     return torch::zeros({B, M}, torch::kFloat).masked_fill_(mask.reshape({B, M}).logical_not(), kNegInf);
   return mask.reshape({B, M}).to(torch::kFloat).contiguous();
 }
@@ -267,7 +264,7 @@ at::Tensor fused_attention(const at::Tensor& q, const std::vector<KeyBlock>& blo
   const int64_t grain = std::max<int64_t>(1, 16384 / std::max<int64_t>(1, N * M * dh));
   at::parallel_for(0, B * H, grain, [&](int64_t begin, int64_t end) {
     std::vector<const float*> keys(static_cast<size_t>(M)), values(static_cast<size_t>(M));
-    std::vector<float> bias(static_cast<size_t>(padded), kNegInf), scores(static_cast<size_t>(kMaxRowsPerPass * padded));
+    std::vector<float> bias(static_cast<size_t>(padded), kNegInf), scores(static_cast<size_t>(kRowsPerPass * padded));
     for (int64_t g = begin; g < end; ++g) {
       const int64_t b = g / H, h = g % H;
       int64_t j = 0;

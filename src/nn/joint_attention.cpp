@@ -18,7 +18,9 @@ at::Tensor joint_attention(const at::Tensor& q, const KeyValue& first, const at:
   const int64_t M1 = first.k.size(2);
   if (first_mask.defined()) check_shape(first_mask, {B, M1}, "joint attention first mask");
   // Inference on the CPU: both sets are blocks of one fused softmax (nn/fused_attention.h).
-  const std::vector<KeyBlock> blocks{{first.k, first.v, first_mask}, {second.k, second.v, {}}};
+  // (The mask is true/false here whatever its type; a float block mask would be read as an additive bias.)
+  const at::Tensor keep = first_mask.defined() ? first_mask.to(torch::kBool) : at::Tensor();
+  const std::vector<KeyBlock> blocks{{first.k, first.v, keep}, {second.k, second.v, {}}};
   if (fused_attention_applies(q, blocks)) return fused_attention(q, blocks);
   // Scale q rather than the scores: [N, dh] per head instead of [N, M₁ + M₂].
   const at::Tensor qs = q * (1.0 / std::sqrt(static_cast<double>(dh)));

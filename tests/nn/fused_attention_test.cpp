@@ -5,6 +5,7 @@
 
 #include "memoryvam/core/op_census.h"
 #include "memoryvam/nn/attention.h"
+#include "memoryvam/nn/joint_attention.h"
 #include "support/error_of.h"
 #include "support/fixture.h"
 
@@ -79,6 +80,12 @@ TEST(FusedAttention, BlocksShareOneSoftmaxAsOneConcatenatedBlock) {
       reference_attention(q, torch::cat({k1, k2}, 2), torch::cat({v1, v2}, 2), AttentionMask::from(both));
   EXPECT_TRUE(mvam::test::all_close(fused_attention(q, {{k1, v1, mask1}, {k2, v2, {}}}), expected, 2e-6, 2e-6));
   EXPECT_TRUE(mvam::test::all_close(fused_attention(q, {{k1, v1, as_bias}, {k2, v2, {}}}), expected, 2e-6, 2e-6));
+  // An integer 0/1 mask means what the bool one means.
+  EXPECT_TRUE(mvam::test::all_close(fused_attention(q, {{k1, v1, mask1.to(torch::kLong)}, {k2, v2, {}}}), expected,
+                                    2e-6, 2e-6));
+  // And so does a float 0/1 mask given to joint_attention, as its reference path reads it.
+  EXPECT_TRUE(mvam::test::all_close(mvam::nn::joint_attention(q, {k1, v1}, mask1.to(torch::kFloat), {k2, v2}),
+                                    expected, 2e-6, 2e-6));
 }
 
 TEST(FusedAttention, GivesTheSameBitsOnOneThreadOrTwoAndOnEveryCall) {

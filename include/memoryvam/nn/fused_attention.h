@@ -24,7 +24,8 @@ namespace mvam::nn {
 /// One block of keys and values, split into heads. A query attends to the keys of all its blocks under one softmax.
 struct KeyBlock {
   at::Tensor k, v;  ///< [B, H, M, dh] each; any strides with a unit last-dimension stride
-  /// [B, M] bool (true = attend), [B, M] / [B, 1, 1, M] float additive (0 or −inf), or undefined (all attended).
+  /// [B, M] bool or integer (nonzero = attend), [B, M] / [B, 1, 1, M] floating point: an additive bias (0 or −inf),
+  /// or undefined (every key attended).
   at::Tensor mask;
 };
 
