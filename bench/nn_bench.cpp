@@ -11,36 +11,38 @@
 #include <torch/torch.h>
 
 #include "memoryvam/nn/attention.h"
-#include "memoryvam/nn/few_row_linear.h"
 #include "memoryvam/nn/fused_attention.h"
+#include "memoryvam/nn/packed_linear.h"
 
 namespace {
 
 // rows, K, N of a linear.
 void linear_args(benchmark::internal::Benchmark* b) {
   for (const auto& s : std::vector<std::vector<int64_t>>{
-           {16, 384, 384}, {16, 384, 1536}, {16, 1536, 384}, {1, 384, 512}, {8, 128, 128}, {8, 256, 128}})
+           {16, 384, 384}, {16, 384, 1536}, {16, 1536, 384}, {1, 384, 512}, {8, 128, 128}, {8, 256, 128},
+           {42, 128, 128}, {128, 128, 128}, {128, 256, 128}, {1024, 128, 128}})
     b->Args(s);
 }
 
-template <bool kFewRow>
+template <bool kPacked>
 void BM_Linear(benchmark::State& state) {
   c10::InferenceMode inference;
   torch::manual_seed(0);
   const int64_t M = state.range(0), K = state.range(1), N = state.range(2);
   const at::Tensor x = torch::randn({1, M, K}), w = torch::randn({N, K}), b = torch::randn({N});
-  if (kFewRow && !mvam::nn::few_row_linear_applies(x, w)) {
-    state.SkipWithError("few_row_linear does not apply here (no AVX-512F?)");
+  if (kPacked && !mvam::nn::packed_linear_applies(x, w, b)) {
+    state.SkipWithError("packed_linear does not apply here (no AVX-512F or AVX2?)");
     return;
   }
+  // The weight is packed once, on the first call, as in the runtime.
   for (auto _ : state) {
-    at::Tensor y = kFewRow ? mvam::nn::few_row_linear(x, w, b) : torch::nn::functional::linear(x, w, b);
+    at::Tensor y = kPacked ? mvam::nn::packed_linear(x, w, b) : torch::nn::functional::linear(x, w, b);
     benchmark::DoNotOptimize(y.data_ptr());
   }
   state.counters["GFLOP/s"] = benchmark::Counter(2.0 * M * K * N * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
 }
 BENCHMARK_TEMPLATE(BM_Linear, false)->Name("TorchLinear")->Apply(linear_args);
-BENCHMARK_TEMPLATE(BM_Linear, true)->Name("FewRowLinear")->Apply(linear_args);
+BENCHMARK_TEMPLATE(BM_Linear, true)->Name("PackedLinear")->Apply(linear_args);
 
 // B, H, N (queries), M (keys), dh of an attention, its operands laid out as split_heads leaves them.
 void attention_args(benchmark::internal::Benchmark* b) {

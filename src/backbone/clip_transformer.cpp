@@ -7,6 +7,7 @@
 
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
+#include "memoryvam/nn/packed_linear.h"
 
 namespace mvam::backbone {
 
@@ -35,13 +36,13 @@ void ClipResidualBlockImpl::reset() {
 at::Tensor ClipResidualBlockImpl::forward(const at::Tensor& x, const at::Tensor& attn_bias) {
   const int64_t b = x.size(0), l = x.size(1), w = options.width(), h = options.num_heads(), dh = w / h;
   // One GEMM for q, k, v: [B, L, 3W] → three [B, H, L, dh].
-  const at::Tensor qkv = in_proj(ln_1(x)).view({b, l, 3, h, dh}).permute({2, 0, 3, 1, 4});
+  const at::Tensor qkv = nn::linear(in_proj, ln_1(x)).view({b, l, 3, h, dh}).permute({2, 0, 3, 1, 4});
   at::Tensor scores = torch::matmul(qkv[0], qkv[1].transpose(-2, -1)) * (1.0 / std::sqrt(static_cast<double>(dh)));
   if (attn_bias.defined()) scores = scores + attn_bias;
   const at::Tensor attn = torch::matmul(torch::softmax(scores, -1), qkv[2]);  // [B, H, L, dh]
-  at::Tensor y = x + out_proj(attn.transpose(1, 2).reshape({b, l, w}));
-  const at::Tensor u = fc1(ln_2(y));
-  return y + fc2(u * torch::sigmoid(1.702 * u));
+  at::Tensor y = x + nn::linear(out_proj, attn.transpose(1, 2).reshape({b, l, w}));
+  const at::Tensor u = nn::linear(fc1, ln_2(y));
+  return y + nn::linear(fc2, u * torch::sigmoid(1.702 * u));
 }
 
 ClipTransformerImpl::ClipTransformerImpl(const ClipTransformerOptions& options_) : options(options_) { reset(); }

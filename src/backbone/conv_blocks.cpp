@@ -4,6 +4,7 @@
 
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
+#include "memoryvam/nn/packed_linear.h"
 
 namespace mvam::backbone {
 
@@ -32,7 +33,7 @@ at::Tensor ResBlockImpl::forward(const at::Tensor& x, const at::Tensor& emb) {
   // The noise-level embedding shifts every channel (SD's ResBlock).
   if (options.emb_dim() > 0) {
     check_shape(emb, {x.size(0), options.emb_dim()}, "ResBlock embedding");
-    h = h + emb_proj(torch::silu(emb)).unsqueeze(-1).unsqueeze(-1);
+    h = h + nn::linear(emb_proj, torch::silu(emb)).unsqueeze(-1).unsqueeze(-1);
   }
   h = conv2(torch::silu(norm2(h)));
   return (skip ? skip(x) : x) + h;

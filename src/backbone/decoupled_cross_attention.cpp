@@ -5,7 +5,7 @@
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
 #include "memoryvam/nn/attention.h"
-#include "memoryvam/nn/few_row_linear.h"
+#include "memoryvam/nn/packed_linear.h"
 
 namespace mvam::backbone {
 

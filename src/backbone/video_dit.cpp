@@ -10,6 +10,7 @@
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
 #include "memoryvam/memory/memory_config.h"
+#include "memoryvam/nn/packed_linear.h"
 
 namespace mvam::backbone {
 
@@ -155,7 +156,7 @@ std::pair<at::Tensor, at::Tensor> VideoDiTImpl::conditioning_tokens(const VideoC
                                ? cond.memory_mask.to(torch::kBool)
                                : torch::ones({b, k}, mask.options());
   check_shape(mmask, {b, k}, "memory mask");
-  return {torch::cat({text, mem_proj(cond.memory)}, 1), torch::cat({mask, mmask}, 1)};
+  return {torch::cat({text, nn::linear(mem_proj, cond.memory)}, 1), torch::cat({mask, mmask}, 1)};
 }
 
 DiTPass VideoDiTImpl::forward(const at::Tensor& inputs, const at::Tensor& t, const VideoConditioning& cond) {
@@ -167,7 +168,7 @@ DiTPass VideoDiTImpl::forward(const at::Tensor& inputs, const at::Tensor& t, con
   check_shape(t, {b}, "flow time t");
   // Patchify: [B, F, cin, h, w] → [B, F·gh·gw, cin·p²].
   at::Tensor x = inputs.view({b, f, cin, gh, p, gw, p}).permute({0, 1, 3, 5, 2, 4, 6}).reshape({b, f * gh * gw, cin * p * p});
-  x = patch_embed(x) + pos_embed.unsqueeze(0);
+  x = nn::linear(patch_embed, x) + pos_embed.unsqueeze(0);
   const at::Tensor cond_vec = time_embed(1000.0 * t);
   const auto [context, mask] = conditioning_tokens(cond);
   DiTPass pass;
@@ -176,7 +177,7 @@ DiTPass VideoDiTImpl::forward(const at::Tensor& inputs, const at::Tensor& t, con
     pass.hidden.push_back(x);
   }
   const auto mod = final_adaln(cond_vec);
-  x = final_proj(nn::modulate(layer_norm(x), mod[0], mod[1]));  // [B, N, p²·C]
+  x = nn::linear(final_proj, nn::modulate(layer_norm(x), mod[0], mod[1]));  // [B, N, p²·C]
   // Unpatchify.
   pass.out = x.view({b, f, gh, gw, s.channels, p, p}).permute({0, 1, 4, 2, 5, 3, 6}).reshape({b, f, s.channels, s.height, s.width});
   return pass;

@@ -12,6 +12,7 @@
 #include "memoryvam/core/shape.h"
 #include "memoryvam/memory/memory_config.h"
 #include "memoryvam/diffusion/sampling.h"
+#include "memoryvam/nn/packed_linear.h"
 
 namespace mvam::backbone {
 
@@ -87,7 +88,7 @@ at::Tensor SpatioTemporalBlockImpl::forward(const at::Tensor& x, int64_t num_fra
   if (bf % f) throw Error("SpatioTemporalBlock: batch·frames " + std::to_string(bf) + " is not a multiple of " + std::to_string(f));
   const int64_t b = bf / f;
   // Tokens per frame: [B·F, h·w, C].
-  at::Tensor h = proj_in(norm(x).flatten(2).transpose(1, 2));
+  at::Tensor h = nn::linear(proj_in, norm(x).flatten(2).transpose(1, 2));
   // Spatial self-attention within each frame.
   h = h + spatial_attn(spatial_norm(h));
   // Text (and memory) cross-attention: every token of a clip attends to the same conditioning, so the frames of a
@@ -100,7 +101,7 @@ at::Tensor SpatioTemporalBlockImpl::forward(const at::Tensor& x, int64_t num_fra
   const at::Tensor frame_code = nn::sinusoidal_embedding(torch::arange(f, t.options()), c).unsqueeze(0);
   t = t + temporal_attn(temporal_norm(t) + frame_code);
   h = t.view({b, hw, f, c}).permute({0, 2, 1, 3}).reshape({bf, hw, c});
-  return x + proj_out(h).transpose(1, 2).reshape({bf, c, hh, ww});
+  return x + nn::linear(proj_out, h).transpose(1, 2).reshape({bf, c, hh, ww});
 }
 
 // ---------------------------------------------------------------------------------------------------------------

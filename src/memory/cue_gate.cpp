@@ -5,6 +5,7 @@
 #include "memoryvam/core/batch_shard.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
+#include "memoryvam/nn/packed_linear.h"
 
 namespace mvam::memory {
 
@@ -61,10 +62,10 @@ CueGateOutput CueGateImpl::forward(const at::Tensor& vis, const at::Tensor& G, c
     pooled = (G * m).sum(1) / m.sum(1).clamp_min(1.0);
   }
   // Visual features are detached: the gate's loss never reaches the backbone.
-  const at::Tensor v = vis_proj(vis_norm(vis.detach()));
-  const at::Tensor m = mem_proj(mem_norm(pooled));
-  const at::Tensor l = lang_proj(lang_norm(lang));
-  const at::Tensor h = fc2(torch::gelu(fc1(head_norm(torch::cat({v, m, l}, 1)))));
+  const at::Tensor v = nn::linear(vis_proj, vis_norm(vis.detach()));
+  const at::Tensor m = nn::linear(mem_proj, mem_norm(pooled));
+  const at::Tensor l = nn::linear(lang_proj, lang_norm(lang));
+  const at::Tensor h = nn::linear(fc2, torch::gelu(nn::linear(fc1, head_norm(torch::cat({v, m, l}, 1)))));
   CueGateOutput out;
   out.logits = h.squeeze(-1);
   out.prob = torch::sigmoid(out.logits);

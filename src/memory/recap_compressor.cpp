@@ -9,7 +9,7 @@
 #include "memoryvam/core/shape.h"
 #include "memoryvam/nn/embedding.h"
 #include "memoryvam/nn/joint_attention.h"
-#include "memoryvam/nn/few_row_linear.h"
+#include "memoryvam/nn/packed_linear.h"
 
 namespace mvam::memory {
 

@@ -5,6 +5,7 @@
 #include "memoryvam/core/batch_shard.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
+#include "memoryvam/nn/packed_linear.h"
 
 namespace mvam::memory {
 
@@ -76,10 +77,10 @@ at::Tensor ReconDecoderImpl::forward(const at::Tensor& G, const at::Tensor& x_pr
   check_shape(x_prev, {B, -1, options.d_clip()}, "recon x_prev");
   if (memory_mask.defined()) check_shape(memory_mask, {B, G.size(1)}, "recon memory mask");
   // One cross-attention layer from the previous frame to the memory, then the FFN, both residual.
-  at::Tensor h = in_proj(x_prev);
+  at::Tensor h = nn::linear(in_proj, x_prev);
   h = h + attn(norm_query(h), norm_memory(G), memory_mask);
   h = h + ff(h);
-  return out_proj(norm_out(h));
+  return nn::linear(out_proj, norm_out(h));
 }
 
 }  // namespace mvam::memory

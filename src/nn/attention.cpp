@@ -8,7 +8,7 @@
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
 #include "memoryvam/nn/fused_attention.h"
-#include "memoryvam/nn/few_row_linear.h"
+#include "memoryvam/nn/packed_linear.h"
 
 namespace mvam::nn {
 

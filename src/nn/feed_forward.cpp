@@ -3,7 +3,7 @@
 #include <torch/torch.h>
 
 #include "memoryvam/core/error.h"
-#include "memoryvam/nn/few_row_linear.h"
+#include "memoryvam/nn/packed_linear.h"
 
 namespace mvam::nn {
 

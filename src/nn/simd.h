@@ -1,5 +1,5 @@
 #pragma once
-// Vectors of 8 and 16 floats for memoryvam's own CPU kernels (fused_attention.cpp, few_row_linear.cpp), in GCC /
+// Vectors of 8 and 16 floats for memoryvam's own CPU kernels (fused_attention.cpp, packed_linear.cpp), in GCC /
 // Clang vector extensions: the same source compiles to AVX-512, AVX2 or SSE code inside a function carrying the
 // matching target attribute, and every helper here is always inlined into such a function.
 #include <cstdint>

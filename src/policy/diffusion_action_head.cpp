@@ -10,6 +10,7 @@
 #include "memoryvam/core/shape.h"
 #include "memoryvam/diffusion/edm.h"
 #include "memoryvam/diffusion/sampling.h"
+#include "memoryvam/nn/packed_linear.h"
 
 namespace mvam::policy {
 
@@ -193,12 +194,12 @@ EncodedContext DiffusionActionHeadImpl::encode(const ActionCondition& cond) {
   const auto bool_opts = torch::TensorOptions().dtype(torch::kBool).device(cond.language.device());
   std::vector<at::Tensor> tokens, masks;
   // Language token.
-  tokens.push_back((lang_proj(cond.language) + type_embedding[0]).unsqueeze(1));
+  tokens.push_back((nn::linear(lang_proj, cond.language) + type_embedding[0]).unsqueeze(1));
   masks.push_back(torch::ones({B, 1}, bool_opts));
   // Proprio token.
   if (options.proprio_dim() > 0) {
     check_shape(cond.proprio, {B, options.proprio_dim()}, "action head proprio [B, D_prop]");
-    tokens.push_back((proprio_proj(cond.proprio) + type_embedding[1]).unsqueeze(1));
+    tokens.push_back((nn::linear(proprio_proj, cond.proprio) + type_embedding[1]).unsqueeze(1));
     masks.push_back(torch::ones({B, 1}, bool_opts));
   }
   // Pathway 2: memory tokens G first, then the observation tokens (Z_obs = [G ; Z_den]).
@@ -208,7 +209,7 @@ EncodedContext DiffusionActionHeadImpl::encode(const ActionCondition& cond) {
     if (K > options.max_mem_tokens())
       throw Error("action head: K = " + std::to_string(K) + " memory tokens exceed action_head.max_mem_tokens = " +
                   std::to_string(options.max_mem_tokens()));
-    tokens.push_back(mem_proj(cond.memory) + type_embedding[2] + mem_pos.slice(0, 0, K));
+    tokens.push_back(nn::linear(mem_proj, cond.memory) + type_embedding[2] + mem_pos.slice(0, 0, K));
     if (cond.memory_mask.defined()) {
       check_shape(cond.memory_mask, {B, K}, "action head memory mask [B, K]");
       masks.push_back(cond.memory_mask.to(torch::kBool));
@@ -221,7 +222,7 @@ EncodedContext DiffusionActionHeadImpl::encode(const ActionCondition& cond) {
   if (N > options.max_obs_tokens())
     throw Error("action head: N_den = " + std::to_string(N) + " exceeds action_head.max_obs_tokens = " +
                 std::to_string(options.max_obs_tokens()));
-  tokens.push_back(obs_proj(cond.obs) + type_embedding[3] + obs_pos.slice(0, 0, N));
+  tokens.push_back(nn::linear(obs_proj, cond.obs) + type_embedding[3] + obs_pos.slice(0, 0, N));
   masks.push_back(torch::ones({B, N}, bool_opts));
 
   EncodedContext ctx;
@@ -254,10 +255,10 @@ at::Tensor DiffusionActionHeadImpl::network_modulated(const at::Tensor& x_in, co
   check_shape(x_in, {-1, options.horizon(), options.action_dim()}, "action head input [B, H_a, d_a]");
   if (ctx.kv.size() != decoder->size() || m.size() != decoder->size())
     throw Error("action head: context or modulations were not produced by encode() / modulations()");
-  at::Tensor h = action_in(x_in) + action_pos;
+  at::Tensor h = nn::linear(action_in, x_in) + action_pos;
   for (size_t i = 0; i < decoder->size(); ++i)
     h = decoder[i]->as<AdaLNDecoderLayer>()->forward_modulated(h, m[i], ctx.kv[i], ctx.attn_mask);
-  return action_out(out_norm(h));
+  return nn::linear(action_out, out_norm(h));
 }
 
 at::Tensor DiffusionActionHeadImpl::denoise(const at::Tensor& x, const at::Tensor& sigma, const EncodedContext& ctx) {

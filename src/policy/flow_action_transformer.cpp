@@ -7,6 +7,7 @@
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/shape.h"
 #include "memoryvam/diffusion/rectified_flow.h"
+#include "memoryvam/nn/packed_linear.h"
 
 namespace mvam::policy {
 
@@ -100,10 +101,10 @@ FlowActionTransformerImpl::LayerContexts FlowActionTransformerImpl::prepare(cons
     ctx.kv.push_back(layers[n]->as<AdaLNDecoderLayer>()->cross->project_kv(c));
     ctx.mask.push_back(nn::AttentionMask::from(m));
   }
-  ctx.static_cond = lang_proj(cond.language);
+  ctx.static_cond = nn::linear(lang_proj, cond.language);
   if (options.proprio_dim() > 0) {
     check_shape(cond.proprio, {B, options.proprio_dim()}, "flow action transformer proprio [B, D_prop]");
-    ctx.static_cond = ctx.static_cond + proprio_proj(cond.proprio);
+    ctx.static_cond = ctx.static_cond + nn::linear(proprio_proj, cond.proprio);
   }
   return ctx;
 }
@@ -124,10 +125,10 @@ at::Tensor FlowActionTransformerImpl::velocity_modulated(const at::Tensor& x_t,
   if (static_cast<int64_t>(m.size()) != options.num_layers())
     throw Error("flow action transformer: expected modulations for " + std::to_string(options.num_layers()) +
                 " layers");
-  at::Tensor h = action_in(x_t) + action_pos;
+  at::Tensor h = nn::linear(action_in, x_t) + action_pos;
   for (int64_t n = 0; n < options.num_layers(); ++n)
     h = layers[n]->as<AdaLNDecoderLayer>()->forward_modulated(h, m[n], ctx.kv[n], ctx.mask[n]);
-  return action_out(out_norm(h));
+  return nn::linear(action_out, out_norm(h));
 }
 
 ActionLoss FlowActionTransformerImpl::loss(const at::Tensor& clean, const FlowCondition& cond,

@@ -41,8 +41,7 @@ TEST(PolicyBench, CountsEachStagesWorkInItsScope) {
       EXPECT_GT(s.work.ops, 0) << s.name;
     }
     // The counts come from the operands' shapes: three environments in one call are three times the backbone's
-    // work, in about the same number of operators (a linear of more rows than nn::few_row_linear takes is torch's
-    // two or three operators instead of its one); the action decoder's denoising steps share their noise
+    // work, in about the same number of operators; the action decoder's denoising steps share their noise
     // conditioning (computed once per call), so its work grows by a little less.
     const core::OpTally b1 = one.call_census.scope(kScopeBackbone), b3 = three.call_census.scope(kScopeBackbone);
     EXPECT_NEAR(b3.flops, 3 * b1.flops, 1e-9 * b3.flops);

@@ -19,6 +19,8 @@
 
 #include <ATen/core/Tensor.h>
 
+#include "memoryvam/nn/simd_limit.h"
+
 namespace mvam::nn {
 
 /// One block of keys and values, split into heads. A query attends to the keys of all its blocks under one softmax.
@@ -32,10 +34,6 @@ struct KeyBlock {
 /// Whether fused_attention can compute this: float32 CPU tensors, dh a multiple of 8 and at most 128, unit stride
 /// along dh, and no gradient to record (grad mode off, or no operand requires one).
 bool fused_attention_applies(const at::Tensor& q, const std::vector<KeyBlock>& blocks);
-
-/// The widest instruction set the kernel may use: the CPU's widest by default; the narrower ones are what other
-/// CPUs run, so tests can check them here too.
-enum class SimdLimit { kWidest, kAvx2, kPortable };
 
 /// softmax(q kᵀ / √dh + mask) v, the softmax taken over every block's keys together. q [B, H, N, dh]. A row whose
 /// keys are all masked gives zeros, as the reference does. Returns [B, H, N, dh], a view of [B, N, H, dh] memory,
