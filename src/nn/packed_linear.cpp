@@ -1,6 +1,7 @@
 #include "memoryvam/nn/packed_linear.h"
 
 #include <algorithm>
+#include <chrono>
 #include <cstring>
 #include <mutex>
 #include <string>
@@ -302,6 +303,24 @@ void clear_packed_weight_cache() {
   Cache& c = cache();
   const std::lock_guard<std::mutex> lock(c.mutex);
   c.entries.clear();
+}
+
+core::MatmulPeak measure_inference_matmul_peak(const c10::Device& device) {
+  const int64_t n = core::matmul_peak_size(device);
+  core::MatmulPeak best = core::measure_matmul_peak(n, 10, device);
+  if (!device.is_cpu() || !packed_linear_supported()) return best;
+  torch::NoGradGuard no_grad;
+  const at::Tensor x = torch::randn({n, n}), w = torch::randn({n, n});
+  packed_linear(x, w, {});  // warm-up: the weight packed
+  std::vector<double> seconds;
+  for (int r = 0; r < 10; ++r) {
+    const auto t0 = std::chrono::steady_clock::now();
+    packed_linear(x, w, {});
+    seconds.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+  }
+  std::sort(seconds.begin(), seconds.end());
+  best.gflops = std::max(best.gflops, 2.0 * static_cast<double>(n) * n * n / seconds[seconds.size() / 2] / 1e9);
+  return best;
 }
 
 }  // namespace mvam::nn

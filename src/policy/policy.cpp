@@ -56,7 +56,67 @@ std::string toml_string(const std::string& s) {
   }
   return out + "\"";
 }
+// Rows [begin, end) of a batch's tensor; undefined stays undefined.
+at::Tensor rows_of(const at::Tensor& t, int64_t begin, int64_t end) {
+  return t.defined() ? t.slice(0, begin, end) : t;
+}
+
+PolicyBatch rows_of(const PolicyBatch& b, int64_t begin, int64_t end) {
+  PolicyBatch r;
+  r.context = rows_of(b.context, begin, end);
+  r.text = {rows_of(b.text.tokens, begin, end), rows_of(b.text.mask, begin, end), rows_of(b.text.pooled, begin, end)};
+  r.memory = {rows_of(b.memory.tokens, begin, end), rows_of(b.memory.mask, begin, end)};
+  r.proprio = rows_of(b.proprio, begin, end);
+  return r;
+}
+
+backbone::BackboneFeatures rows_of(const backbone::BackboneFeatures& f, int64_t begin, int64_t end) {
+  backbone::BackboneFeatures r{rows_of(f.frame_tokens, begin, end), {}, rows_of(f.pooled, begin, end)};
+  for (const at::Tensor& t : f.layer_tokens) r.layer_tokens.push_back(rows_of(t, begin, end));
+  return r;
+}
+
+// The parts of a batch, in row order, as one.
+at::Tensor cat_rows(const std::vector<at::Tensor>& parts) { return torch::cat(parts, 0); }
+
+backbone::BackboneFeatures cat_rows(const std::vector<backbone::BackboneFeatures>& parts) {
+  const auto field = [&](auto get) {
+    std::vector<at::Tensor> v;
+    for (const auto& p : parts) v.push_back(get(p));
+    return v[0].defined() ? torch::cat(v, 0) : at::Tensor();
+  };
+  backbone::BackboneFeatures f;
+  f.frame_tokens = field([](const auto& p) { return p.frame_tokens; });
+  f.pooled = field([](const auto& p) { return p.pooled; });
+  for (size_t l = 0; l < parts[0].layer_tokens.size(); ++l)
+    f.layer_tokens.push_back(field([l](const auto& p) { return p.layer_tokens[l]; }));
+  return f;
+}
+
+// The batch threads a policy on `device` gets for PolicyConfig::batch_threads = `requested`. The default leaves
+// the rows on the caller where libtorch already runs several intra-op threads (they would compete for the cores).
+int resolve_batch_threads(int64_t requested, const c10::Device& device) {
+  if (!device.is_cpu()) return 1;
+  if (requested > 0) return static_cast<int>(requested);
+  return at::get_num_threads() > 1 ? 1 : core::default_row_threads();
+}
 }  // namespace
+
+template <class Fn>
+auto Policy::by_rows(int64_t rows, const Fn& fn) {
+  using Result = decltype(fn(int64_t{0}, int64_t{0}));
+  core::RowWorkers& w = *workers_;
+  if (w.parts(rows) == 1) return fn(0, rows);
+  std::vector<Result> parts(static_cast<size_t>(w.parts(rows)));
+  w.run(rows, [&](int part, int64_t begin, int64_t end) { parts[static_cast<size_t>(part)] = fn(begin, end); });
+  return cat_rows(parts);
+}
+
+void Policy::set_batch_threads(int64_t threads) {
+  if (threads < 0) throw Error("Policy::set_batch_threads: threads must be at least 0 (0: the default)");
+  config_.batch_threads = threads;
+  workers_ = std::make_shared<core::RowWorkers>(resolve_batch_threads(threads, model_->device()));
+}
 
 StageTiming& StageTiming::operator+=(const StageTiming& o) {
   preprocess_ms += o.preprocess_ms;
@@ -75,6 +135,7 @@ PolicyConfig PolicyConfig::from(const core::Config& cfg, int64_t horizon) {
   c.replan_every = cfg.get_or<int64_t>("policy.replan_every", c.replan_every);
   c.max_steps = cfg.get_or<int64_t>("policy.max_steps", c.max_steps);
   c.frame_stride = cfg.get_or<int64_t>("policy.frame_stride", c.frame_stride);
+  c.batch_threads = cfg.get_or<int64_t>("policy.batch_threads", c.batch_threads);
   c.tau = cfg.get_or<double>("cue_gate.tau", c.tau);
   c.seed = static_cast<uint64_t>(cfg.get_or<int64_t>("run.seed", 0));
   if (c.replan_every < 1 || c.replan_every > horizon)
@@ -82,6 +143,9 @@ PolicyConfig PolicyConfig::from(const core::Config& cfg, int64_t horizon) {
                 std::to_string(horizon) + "]");
   if (c.max_steps < 1) throw Error("policy.max_steps must be at least 1");
   if (c.frame_stride < 1) throw Error("policy.frame_stride must be at least 1");
+  if (c.batch_threads < 0 || c.batch_threads > 1024)
+    throw Error("policy.batch_threads = " + std::to_string(c.batch_threads) +
+                " must lie in [0, 1024] (0: as many as the machine gives this process)");
   if (!(c.tau > 0 && c.tau <= 1)) throw Error("cue_gate.tau must lie in (0, 1]");
   return c;
 }
@@ -98,7 +162,8 @@ struct Policy::Prepared {
 };
 
 Policy::Policy(PolicyConfig config, PolicyModel model, PolicyProcessor processor)
-    : config_(config), model_(std::move(model)), processor_(std::move(processor)) {
+    : config_(config), model_(std::move(model)), processor_(std::move(processor)),
+      workers_(std::make_shared<core::RowWorkers>(resolve_batch_threads(config_.batch_threads, model_->device()))) {
   model_->eval();
   if (processor_.options().action_dim() != model_->action_dim())
     throw Error("policy: processor action_dim differs from the model's");
@@ -134,7 +199,8 @@ Policy Policy::load(const std::string& checkpoint_path, const std::vector<std::s
   cfg.set("run.device=\"cpu\"", /*allow_new=*/true);
   // Only the runtime's own settings may change: the weights were trained for everything else.
   // recap.shuffle_history is the shuffled-memory control: the same weights reading a permuted history.
-  static const std::vector<std::string> kRuntimeKeys = {"policy.replan_every", "policy.max_steps", "cue_gate.tau",
+  static const std::vector<std::string> kRuntimeKeys = {"policy.replan_every", "policy.max_steps",
+                                                        "policy.batch_threads", "cue_gate.tau",
                                                         "recap.shuffle_history", "run.device"};
   for (const auto& o : runtime_overrides) {
     const size_t eq = o.find('=');
@@ -144,12 +210,13 @@ Policy Policy::load(const std::string& checkpoint_path, const std::vector<std::s
     key.erase(0, key.find_first_not_of(" \t"));
     if (std::find(kRuntimeKeys.begin(), kRuntimeKeys.end(), key) == kRuntimeKeys.end())
       throw Error("cannot override \"" + key + "\" when loading a policy: only policy.replan_every, " +
-                  "policy.max_steps, cue_gate.tau, recap.shuffle_history and run.device change at run time; retrain to "
-                  "change the rest");
+                  "policy.max_steps, policy.batch_threads, cue_gate.tau, recap.shuffle_history and run.device change "
+                  "at run time; retrain to change the rest");
     if (key == "recap.shuffle_history" && !memory::MemoryConfig::from(cfg).enabled())
       throw Error(checkpoint_path + ": the shuffled-memory control needs a checkpoint with memory, but its run.variant "
                   "is \"none\"");
-    cfg.set(key + "=" + o.substr(eq + 1), /*allow_new=*/key == "recap.shuffle_history" || key == "run.device");
+    cfg.set(key + "=" + o.substr(eq + 1),
+            /*allow_new=*/key == "recap.shuffle_history" || key == "run.device" || key == "policy.batch_threads");
   }
   const c10::Device device = core::device_from_config(cfg);  // a GPU that is not there fails here, by name
   PolicyModel model(cfg);
@@ -262,7 +329,8 @@ Policy::Prepared Policy::prepare(const std::vector<PolicyObservation>& observati
   {
     // Frozen frame encoder: the history entry x_t (the backbone latent waits until a context needs the frame).
     Stage stage(kScopeFrameEncoder, timing.frame_encoder_ms, device);
-    x = model_->embed_frames(p.processed.images);
+    const at::Tensor& images = p.processed.images;
+    x = by_rows(batch_, [&](int64_t b, int64_t e) { return model_->embed_frames(images.slice(0, b, e)); });
   }
   if (state_->memory) {
     // Streaming memory sees every frame; it keeps reset()'s rows, so the rows keep_rows() dropped get zeros.
@@ -295,7 +363,10 @@ void Policy::encode_context_latents(const std::vector<int64_t>& frames) {
   if (missing.empty()) return;
   std::vector<at::Tensor> images;
   for (int64_t i : missing) images.push_back(state_->recent_frames[i].image);
-  const std::vector<at::Tensor> latents = model_->frame_latents(torch::cat(images, 0)).split(batch_, 0);
+  const at::Tensor all = torch::cat(images, 0);
+  const std::vector<at::Tensor> latents =
+      by_rows(all.size(0), [&](int64_t b, int64_t e) { return model_->frame_latents(all.slice(0, b, e)); })
+          .split(batch_, 0);
   for (size_t j = 0; j < missing.size(); ++j) state_->recent_frames[missing[j]].latent = latents[j];
 }
 
@@ -344,12 +415,17 @@ Policy::Planned Policy::plan(const PolicyBatch& batch, const at::Tensor& feature
   {
     // Backbone features at the fixed feature noise level (Pathway 1).
     Stage stage(kScopeBackbone, timing.backbone_ms, device);
-    features = model_->features(batch, feature_noise);
+    features = by_rows(batch.context.size(0), [&](int64_t b, int64_t e) {
+      return model_->features(rows_of(batch, b, e), feature_noise.slice(0, b, e));
+    });
   }
   {
     // Action chunk (Pathway 2), normalised.
     Stage stage(kScopeAction, timing.action_ms, device);
-    out.actions = model_->sample_actions(features, batch, action_noise).to(torch::kCPU, torch::kFloat);
+    out.actions = by_rows(batch.context.size(0), [&](int64_t b, int64_t e) {
+                    return model_->sample_actions(rows_of(features, b, e), rows_of(batch, b, e),
+                                                  action_noise.slice(0, b, e));
+                  }).to(torch::kCPU, torch::kFloat);
   }
   // Cue Gate. What leaves plan() is on the CPU, whatever device computed it.
   Stage stage(kScopeGate, timing.gate_ms, device);

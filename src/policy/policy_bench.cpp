@@ -9,8 +9,9 @@
 #include <torch/torch.h>
 
 #include "memoryvam/core/error.h"
-#include "memoryvam/core/matmul_peak.h"
 #include "memoryvam/core/module_io.h"
+#include "memoryvam/core/system_info.h"
+#include "memoryvam/nn/packed_linear.h"
 #include "memoryvam/policy/action_chunker.h"
 
 namespace mvam::policy {
@@ -46,6 +47,8 @@ PolicyBenchResult bench_policy(const core::Config& cfg, const PolicyBenchOptions
   if (options.calls < 1 || options.episode_steps < 1 || options.num_envs < 1 || options.warmup < 0)
     throw Error("bench policy: calls, episode steps and environments must be positive");
   if (options.threads > 0) torch::set_num_threads(static_cast<int>(options.threads));
+  if (options.blas_threads > 0 && !core::set_blas_threads(static_cast<int>(options.blas_threads)))
+    throw Error("bench policy: this BLAS has no thread setting; run with --blas-threads 0");
   Policy policy = Policy::from_config(cfg, {kInstruction});
   if (policy.model()->cue_gate) {
     // Hold the gate shut so the chunked episode runs its full length.
@@ -66,6 +69,8 @@ PolicyBenchResult bench_policy(const core::Config& cfg, const PolicyBenchOptions
   r.replan_every = policy.config().replan_every;
   r.parameters = core::count_parameters(*policy.model());
   r.threads = torch::get_num_threads();
+  r.batch_threads = policy.batch_threads();
+  r.blas_threads = core::system_info().blas.threads;
 
   // Full infer() calls, one per control step of a fresh episode.
   policy.reset(B);
@@ -96,9 +101,12 @@ PolicyBenchResult bench_policy(const core::Config& cfg, const PolicyBenchOptions
   r.median_call_cpu_ms = median(cpu);
   // One more call, counted (the callbacks would distort a timed one), and the yardstick for its rates.
   const auto counted = observations(options.warmup + options.calls, B, side, P);
+  // On the caller's thread alone: a census does not see the batch threads' operators (core/row_workers.h).
+  const int64_t batch_threads = policy.config().batch_threads;
+  policy.set_batch_threads(1);
   r.call_census = core::take_op_census([&] { policy.infer_batch(counted, instr); });
-  r.matmul_peak_gflops = core::measure_matmul_peak(core::matmul_peak_size(policy.model()->device()), 10,
-                                                   policy.model()->device()).gflops;
+  policy.set_batch_threads(batch_threads);
+  r.matmul_peak_gflops = nn::measure_inference_matmul_peak(policy.model()->device()).gflops;
 
   // A chunked episode: replan every n steps, observe in between.
   ActionChunker chunker(policy, B, options.episode_steps, 0);

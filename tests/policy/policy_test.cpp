@@ -161,6 +161,43 @@ TEST(Policy, BatchedEnvironmentsKeepTheirMemoriesApart) {
   EXPECT_TRUE(torch::equal(a.actions, c.actions));
 }
 
+// policy.batch_threads splits a batched call's environments over threads by rows: each row's result is what the
+// caller's thread alone computes, for every variant and backbone, through observe-only steps and replans.
+TEST(Policy, BatchThreadsGiveEveryRowTheSameResult) {
+  for (const char* backbone : {"unet", "dit"}) {
+    core::Config cfg = tiny_config();
+    cfg.set(std::string("run.backbone=\"") + backbone + "\"");
+    Policy p = Policy::from_config(cfg, {kBowl});
+    const std::vector<std::string> instr(3, kBowl);
+    const auto run = [&](int64_t threads) {
+      p.set_batch_threads(threads);
+      p.reset(3);
+      std::vector<at::Tensor> actions, completion;
+      for (int64_t t = 0; t < 4; ++t) {
+        const std::vector<PolicyObservation> obs{observation(t, 0), observation(t, 1), observation(t, 2)};
+        if (t == 1) {
+          p.observe_batch(obs, instr);
+          continue;
+        }
+        const BatchPolicyOutput out = p.infer_batch(obs, instr);
+        actions.push_back(out.actions);
+        completion.push_back(out.completion);
+      }
+      return std::make_pair(torch::stack(actions), torch::stack(completion));
+    };
+    const auto one = run(1), two = run(2), three = run(3);
+    EXPECT_EQ(p.batch_threads(), 3);
+    SCOPED_TRACE(backbone);
+    EXPECT_TRUE(test::all_close(two.first, one.first, 1e-5, 1e-5));
+    EXPECT_TRUE(test::all_close(three.first, one.first, 1e-5, 1e-5));
+    EXPECT_TRUE(test::all_close(three.second, one.second, 1e-6, 1e-6));
+    EXPECT_TRUE(torch::equal(run(2).first, two.first));  // and replays exactly
+  }
+  core::Config bad = tiny_config();
+  bad.set("policy.batch_threads=-1", /*allow_new=*/true);
+  EXPECT_THROW(Policy::from_config(bad, {kBowl}), Error);
+}
+
 TEST(Policy, RejectsBadObservationsAndUnknownInstructions) {
   Policy p = Policy::from_config(tiny_config(), {kBowl});
   EXPECT_THROW(p.infer(observation(0), kBowl), Error);  // no reset()
@@ -261,8 +298,10 @@ TEST(Policy, LoadAcceptsRuntimeOverridesOnly) {
   test::TempDir dir;
   Policy p = Policy::from_config(tiny_config(), {kBowl});
   p.save(dir.file("policy.safetensors"));
-  Policy q = Policy::load(dir.file("policy.safetensors"), {"policy.replan_every=2", "cue_gate.tau = 0.8"});
+  Policy q = Policy::load(dir.file("policy.safetensors"),
+                          {"policy.replan_every=2", "cue_gate.tau = 0.8", "policy.batch_threads=2"});
   EXPECT_EQ(q.config().replan_every, 2);
+  EXPECT_EQ(q.batch_threads(), 2);
   EXPECT_DOUBLE_EQ(q.config().tau, 0.8);
   EXPECT_EQ(Policy::load(dir.file("policy.safetensors")).config().replan_every, p.config().replan_every);
   // Architecture keys would not match the weights; out-of-range runtime values fail validation.

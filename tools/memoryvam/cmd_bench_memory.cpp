@@ -5,7 +5,7 @@
 
 #include "commands.h"
 #include "memoryvam/core/device.h"
-#include "memoryvam/core/matmul_peak.h"
+#include "memoryvam/nn/packed_linear.h"
 #include "memoryvam/memory/memory_config.h"
 #include "memoryvam/memory/recap_bench.h"
 
@@ -26,7 +26,7 @@ void add_bench_memory_command(CLI::App& app) {
     const auto mc = memory::MemoryConfig::from(cfg);
     bo->device = core::device_from_config(cfg);
     const auto rows = memory::bench_recap(mc, *bo);
-    const auto peak = core::measure_matmul_peak(core::matmul_peak_size(bo->device), 10, bo->device);
+    const auto peak = nn::measure_inference_matmul_peak(bo->device);
     if (*json) {
       nlohmann::json out = nlohmann::json::array();
       for (const auto& r : rows)
@@ -40,7 +40,8 @@ void add_bench_memory_command(CLI::App& app) {
       return;
     }
     // Rates are put next to this machine's matmul rate, measured in the same run.
-    std::printf("%s, matmul peak (%lldx%lld float32, measured now): %.1f GFLOP/s\n", bo->device.str().c_str(),
+    std::printf("%s, matmul peak (%lldx%lld float32, the faster of libtorch's and packed_linear, measured now): "
+                "%.1f GFLOP/s\n", bo->device.str().c_str(),
                 static_cast<long long>(peak.size), static_cast<long long>(peak.size), peak.gflops);
     std::printf("%8s %10s %10s %8s %12s %12s %10s %10s %7s %7s %8s %8s\n", "history", "full ms", "stream ms",
                 "speedup", "full MFLOP", "stream MFLOP", "full GF/s", "stream GF/s", "full %", "strm %", "full ops",

@@ -21,6 +21,9 @@ void add_bench_policy_command(CLI::App& app) {
   cmd->add_option("--steps", bo->episode_steps, "control steps of the chunked episode")->capture_default_str();
   cmd->add_option("--envs", bo->num_envs, "environments in lockstep (one batched call)")->capture_default_str();
   cmd->add_option("--threads", bo->threads, "libtorch intra-op threads (0: default)")->capture_default_str();
+  cmd->add_option("--blas-threads", bo->blas_threads, "BLAS threads (0: the library's default), as serve's option")
+      ->capture_default_str()
+      ->check(CLI::Range(int64_t{0}, int64_t{256}));
   cmd->add_flag("--json", *json, "print JSON instead of a table");
   cmd->callback([opts, bo, json] {
     const auto r = policy::bench_policy(opts->resolve(), *bo);
@@ -29,7 +32,8 @@ void add_bench_policy_command(CLI::App& app) {
       nlohmann::json out{{"preset", opts->preset},       {"backbone", r.backbone},
                          {"device", r.device},
                          {"variant", r.variant},         {"num_envs", r.num_envs},
-                         {"threads", r.threads},         {"parameters", r.parameters},
+                         {"threads", r.threads},         {"batch_threads", r.batch_threads},
+                         {"blas_threads", r.blas_threads}, {"parameters", r.parameters},
                          {"horizon", r.horizon},         {"replan_every", r.replan_every},
                          {"median_ms", {{"preprocess", m.preprocess_ms}, {"frame_encoder", m.frame_encoder_ms},
                                         {"memory", m.memory_ms}, {"backbone", m.backbone_ms},
@@ -45,15 +49,17 @@ void add_bench_policy_command(CLI::App& app) {
       std::printf("%s\n", out.dump(2).c_str());
       return;
     }
-    std::printf("policy latency: preset %s, backbone %s, variant %s, %s, %lld env(s), %lld threads, %.2fM parameters\n",
+    std::printf("policy latency: preset %s, backbone %s, variant %s, %s, %lld env(s), %lld intra-op threads, %lld batch "
+                "threads, %lld BLAS threads, %.2fM parameters\n",
                 opts->preset.c_str(), r.backbone.c_str(), r.variant.c_str(), r.device.c_str(), static_cast<long long>(r.num_envs),
-                static_cast<long long>(r.threads), r.parameters / 1e6);
+                static_cast<long long>(r.threads), static_cast<long long>(r.batch_threads),
+                static_cast<long long>(r.blas_threads), r.parameters / 1e6);
     std::printf("infer() per call, median ms: preprocess %.2f | frame encoder %.2f | memory %.2f | backbone %.2f | "
                 "action %.2f | gate %.2f | postprocess %.2f | total %.2f (p90 %.2f, p99 %.2f; CPU time %.2f)\n",
                 m.preprocess_ms, m.frame_encoder_ms, m.memory_ms, m.backbone_ms, m.action_ms, m.gate_ms,
                 m.postprocess_ms, m.total_ms, r.p90_call_ms, r.p99_call_ms, r.median_call_cpu_ms);
     std::printf("one call's work by stage (operators called, FLOPs of its matrix products and convolutions, their "
-                "operand bytes; rate over the stage's median time; matmul peak here %.1f GFLOP/s):\n",
+                "operand bytes; rate over the stage's median time; matmul peak here %.1f GFLOP/s, the faster of libtorch's and packed_linear):\n",
                 r.matmul_peak_gflops);
     for (const auto& st : policy::policy_stage_figures(r))
       std::printf("  %-14s %7.2f ms %6lld operators %8.4f GFLOP %7.1f GFLOP/s %8.2f MB\n", st.name.c_str(), st.ms,

@@ -66,8 +66,8 @@ void add_eval_command(CLI::App& app) {
   auto* cmd = app.add_subcommand("eval", "closed-loop rollouts of a Stage 2 checkpoint on membench tasks");
   cmd->add_option("--checkpoint", a->checkpoint, "Stage 2 checkpoint (.safetensors)")->required()->check(CLI::ExistingFile);
   cmd->add_option("--set", a->overrides,
-                  "override a runtime setting of the policy: policy.replan_every, policy.max_steps, cue_gate.tau or "
-                  "run.device (repeatable), e.g. --set policy.replan_every=8 --set 'run.device=\"cuda\"'");
+                  "override a runtime setting of the policy: policy.replan_every, policy.max_steps, policy.batch_threads, "
+                  "cue_gate.tau or run.device (repeatable), e.g. --set policy.replan_every=8 --set 'run.device=\"cuda\"'");
   cmd->add_option("--tasks", a->tasks, "tasks (default: all fifteen)")->delimiter(',');
   cmd->add_option("--episodes", a->episodes, "episodes per task (seeds seed-base + i, disjoint from training)")
       ->capture_default_str()

@@ -21,6 +21,7 @@
 #include <ATen/core/Tensor.h>
 #include <torch/nn/modules/linear.h>
 
+#include "memoryvam/core/matmul_peak.h"
 #include "memoryvam/nn/simd_limit.h"
 
 namespace mvam::nn {
@@ -50,5 +51,10 @@ PackedWeightCacheStats packed_weight_cache_stats();
 
 /// Drops every packed copy (they are made again on the next call that needs one).
 void clear_packed_weight_cache();
+
+/// The yardstick for inference rates: on a CPU packed_linear runs on, the faster of libtorch's sgemm
+/// (core::measure_matmul_peak, its BLAS threads as they are now) and packed_linear at n × n by n × n, one thread;
+/// elsewhere libtorch's alone.
+core::MatmulPeak measure_inference_matmul_peak(const c10::Device& device = c10::Device(c10::kCPU));
 
 }  // namespace mvam::nn

@@ -22,6 +22,7 @@
 #include <ATen/core/Tensor.h>
 
 #include "memoryvam/core/config.h"
+#include "memoryvam/core/row_workers.h"
 #include "memoryvam/policy/policy_model.h"
 #include "memoryvam/policy/processor.h"
 
@@ -87,8 +88,12 @@ struct PolicyConfig {
   /// Base seed of the action sampler's and feature extractor's noise (each call derives its own from it and
   /// the call count, so an episode replays exactly after reset()).
   uint64_t seed = 0;
-  /// Reads policy.replan_every, policy.max_steps, policy.frame_stride, cue_gate.tau, run.seed; validates
-  /// against the action horizon H_a.
+  /// Threads a batched call splits its environments over, by rows, on the CPU (core/row_workers.h): the frame
+  /// encoder, the context latents, the backbone and the action decoder. 0: core::default_row_threads(); 1: every
+  /// row on the caller's thread. Any count gives each row the same result to float round-off (tested).
+  int64_t batch_threads = 0;
+  /// Reads policy.replan_every, policy.max_steps, policy.frame_stride, policy.batch_threads, cue_gate.tau,
+  /// run.seed; validates against the action horizon H_a.
   static PolicyConfig from(const core::Config& cfg, int64_t horizon);
 };
 
@@ -106,9 +111,9 @@ class Policy {
   /// Loads a Stage 2 checkpoint (core::save_checkpoint of a PolicyModel): config, weights, the normalizer's
   /// statistics and the vocabulary policy.instructions (empty vocabulary: any instruction is accepted).
   /// `runtime_overrides` ("key=value", as core::Config::set takes) change how the loaded policy is driven, not
-  /// what it computes: only policy.replan_every, policy.max_steps, cue_gate.tau, recap.shuffle_history (the
-  /// shuffled-memory control) and run.device (where it runs, the CPU unless given: the device the checkpoint was
-  /// trained on does not matter) are accepted; any other key throws mvam::Error. Inputs and outputs stay CPU
+  /// what it computes: only policy.replan_every, policy.max_steps, policy.batch_threads, cue_gate.tau,
+  /// recap.shuffle_history (the shuffled-memory control) and run.device (where it runs, the CPU unless given: the
+  /// device the checkpoint was trained on does not matter) are accepted; any other key throws mvam::Error. Inputs and outputs stay CPU
   /// tensors whatever the device.
   static Policy load(const std::string& checkpoint_path, const std::vector<std::string>& runtime_overrides = {});
   /// Writes model weights + processor state + config as a checkpoint that load() reads.
@@ -149,6 +154,10 @@ class Policy {
   /// Control steps observed since reset().
   int64_t steps_seen() const;
   const PolicyConfig& config() const { return config_; }
+  /// Changes PolicyConfig::batch_threads (0: the default) for the calls that follow.
+  void set_batch_threads(int64_t threads);
+  /// Threads a batched call uses now (1 off the CPU).
+  int batch_threads() const { return workers_->threads(); }
   PolicyModel& model() { return model_; }
   const PolicyProcessor& processor() const { return processor_; }
 
@@ -177,6 +186,9 @@ class Policy {
   at::Tensor kept(const at::Tensor& whole) const;
   /// Gives the recent frames at these indices their autoencoder latents (one batch for those without).
   void encode_context_latents(const std::vector<int64_t>& frames);
+  /// fn(begin, end) over row ranges of [0, rows) on the batch threads, the parts' results concatenated by rows.
+  template <class Fn>
+  auto by_rows(int64_t rows, const Fn& fn);
 
   PolicyConfig config_;
   PolicyModel model_;
@@ -189,6 +201,7 @@ class Policy {
   at::Tensor rows_index_;  // rows_ as an int64 tensor on the model's device, once keep_rows() dropped some
   int64_t calls_ = 0;
   std::string config_toml_;
+  std::shared_ptr<core::RowWorkers> workers_;  // shared by copies of this policy (infer_rows)
 };
 
 }  // namespace mvam::policy

@@ -24,12 +24,17 @@ struct PolicyBenchOptions {
   int64_t num_envs = 1;
   /// Intra-op threads for libtorch (0 = leave libtorch's default).
   int64_t threads = 0;
+  /// The BLAS's own threads (0 = leave the library's default). One, as `memoryvam serve` runs: with the runtime's
+  /// linears on packed_linear, a second BLAS thread only spins beside the convolutions (bench/README.md).
+  int64_t blas_threads = 1;
 };
 
 struct PolicyBenchResult {
   std::string backbone, variant;
   std::string device;  ///< run.device, e.g. "cpu" or "cuda:0"
   int64_t num_envs = 1, horizon = 0, replan_every = 0, parameters = 0, threads = 0;
+  int64_t batch_threads = 1;  ///< threads a batched call splits its environments over (policy.batch_threads)
+  int64_t blas_threads = 0;   ///< as the BLAS reports them (0: it does not)
   /// Median per stage over the timed calls (each stage's own median; total_ms is the median total).
   StageTiming median_call;
   double p90_call_ms = 0;
@@ -46,7 +51,7 @@ struct PolicyBenchResult {
   int64_t episode_steps = 0, episode_replans = 0;
   /// What one more infer() call (untimed) asked of the machine, by stage scope (kScope* of policy.h).
   core::OpCensus call_census;
-  /// The machine's matmul rate with the same threads (core/matmul_peak.h), the yardstick for the stages' rates.
+  /// The machine's matmul rate with the same threads (nn::measure_inference_matmul_peak), the stages' yardstick.
   double matmul_peak_gflops = 0;
 };
 
