@@ -24,10 +24,10 @@ std::vector<EncoderBenchRow> bench_encoders(const EncoderBenchOptions& options) 
   if (options.repeats < 1) throw Error("bench encoder: repeats must be >= 1");
   if (options.frame_size < 8) throw Error("bench encoder: frame_size must be >= 8");
   torch::manual_seed(options.seed);
-  c10::InferenceMode guard;
   const auto vit_options = ClipVisionOptions::vit_b32();
-  ClipVision vit(vit_options);
+  ClipVision vit(vit_options);  // ordinary parameters, as a loaded encoder has (nn::linear packs them once)
   vit->eval();
+  c10::InferenceMode guard;
   const RandomConvFrameEncoder conv;
   const int64_t flops = clip_vision_flops(vit_options);
   using Clock = std::chrono::steady_clock;

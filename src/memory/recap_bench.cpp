@@ -43,10 +43,12 @@ std::vector<RecapBenchRow> bench_recap(const MemoryConfig& config, const RecapBe
   config.validate();
   if (options.repeats < 1) throw Error("bench_recap: repeats must be >= 1");
   torch::manual_seed(options.seed);
-  c10::InferenceMode inference;  // as Policy runs the memory: no autograd bookkeeping at all
+  // Built as Policy builds it (ordinary parameters, which nn::linear packs once), run as Policy runs the memory:
+  // under InferenceMode, no autograd bookkeeping at all.
   RecapCompressor recap(config.recap);
   recap->eval();
   recap->to(options.device);
+  c10::InferenceMode inference;
   const auto on = [&](const at::Tensor& t) { return t.to(options.device); };
   // A step's time on a GPU includes its queued kernels.
   const auto ms_since = [&](Clock::time_point t0) {
