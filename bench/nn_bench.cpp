@@ -26,10 +26,11 @@ void linear_args(benchmark::internal::Benchmark* b) {
 
 template <bool kPacked>
 void BM_Linear(benchmark::State& state) {
-  c10::InferenceMode inference;
   torch::manual_seed(0);
   const int64_t M = state.range(0), K = state.range(1), N = state.range(2);
+  // Ordinary tensors, as a module's parameters are (packed_linear leaves inference tensors to torch).
   const at::Tensor x = torch::randn({1, M, K}), w = torch::randn({N, K}), b = torch::randn({N});
+  c10::InferenceMode inference;
   if (kPacked && !mvam::nn::packed_linear_applies(x, w, b)) {
     state.SkipWithError("packed_linear does not apply here (no AVX-512F or AVX2?)");
     return;

@@ -96,6 +96,9 @@ PolicyBenchResult bench_policy(const core::Config& cfg, const PolicyBenchOptions
   m.gate_ms = median(stage[5]);
   m.postprocess_ms = median(stage[6]);
   m.total_ms = median(stage[7]);
+  const nn::PackedWeightCacheStats packed = nn::packed_weight_cache_stats();
+  r.packed_weights = packed.weights;
+  r.packed_weight_bytes = packed.bytes;
   r.p90_call_ms = quantile(totals, 0.9);
   r.p99_call_ms = quantile(totals, 0.99);
   r.median_call_cpu_ms = median(cpu);

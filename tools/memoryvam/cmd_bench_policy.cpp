@@ -34,6 +34,7 @@ void add_bench_policy_command(CLI::App& app) {
                          {"variant", r.variant},         {"num_envs", r.num_envs},
                          {"threads", r.threads},         {"batch_threads", r.batch_threads},
                          {"blas_threads", r.blas_threads}, {"parameters", r.parameters},
+                         {"packed_weights", r.packed_weights}, {"packed_weight_mb", r.packed_weight_bytes / 1e6},
                          {"horizon", r.horizon},         {"replan_every", r.replan_every},
                          {"median_ms", {{"preprocess", m.preprocess_ms}, {"frame_encoder", m.frame_encoder_ms},
                                         {"memory", m.memory_ms}, {"backbone", m.backbone_ms},
@@ -54,6 +55,8 @@ void add_bench_policy_command(CLI::App& app) {
                 opts->preset.c_str(), r.backbone.c_str(), r.variant.c_str(), r.device.c_str(), static_cast<long long>(r.num_envs),
                 static_cast<long long>(r.threads), static_cast<long long>(r.batch_threads),
                 static_cast<long long>(r.blas_threads), r.parameters / 1e6);
+    std::printf("packed weight copies (nn/packed_linear.h): %lld weights, %.2f MB\n",
+                static_cast<long long>(r.packed_weights), r.packed_weight_bytes / 1e6);
     std::printf("infer() per call, median ms: preprocess %.2f | frame encoder %.2f | memory %.2f | backbone %.2f | "
                 "action %.2f | gate %.2f | postprocess %.2f | total %.2f (p90 %.2f, p99 %.2f; CPU time %.2f)\n",
                 m.preprocess_ms, m.frame_encoder_ms, m.memory_ms, m.backbone_ms, m.action_ms, m.gate_ms,

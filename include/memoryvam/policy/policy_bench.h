@@ -35,6 +35,8 @@ struct PolicyBenchResult {
   int64_t num_envs = 1, horizon = 0, replan_every = 0, parameters = 0, threads = 0;
   int64_t batch_threads = 1;  ///< threads a batched call splits its environments over (policy.batch_threads)
   int64_t blas_threads = 0;   ///< as the BLAS reports them (0: it does not)
+  /// Memory of the packed weight copies the calls made (nn::packed_weight_cache_stats): the kernels' extra memory.
+  int64_t packed_weights = 0, packed_weight_bytes = 0;
   /// Median per stage over the timed calls (each stage's own median; total_ms is the median total).
   StageTiming median_call;
   double p90_call_ms = 0;
