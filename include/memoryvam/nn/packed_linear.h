@@ -15,7 +15,8 @@
 // another order, so the kernel equals torch's linear to float rounding (tests/nn/packed_linear_test.cpp).
 //
 // The packed copies cost memory: as much again as the weights used this way (packed_weight_cache_stats()). A copy
-// is dropped when its weight is freed, and repacked when the weight changes (its version counter moves).
+// is repacked when its weight changes (its version counter moves); a freed weight's copy goes at the next packing
+// of any weight, or with clear_packed_weight_cache().
 #include <cstdint>
 
 #include <ATen/core/Tensor.h>
