@@ -25,9 +25,9 @@ constexpr int64_t kBlockRows = 8 * kTileRows;  // rows of one unit of parallel w
 
 // ---- the packed layout ----
 //
-// A panel is P consecutive output features (Layout::panel); the last one is as many vectors
-// as its features need. Panel p holds, for every input k in order, its features' weights: packed[p·P·K + k·width + j]
-// = W[p·P + j, k], zero past N. A tile then reads one contiguous line of the panel per input.
+// A panel is P = Layout::panel consecutive output features; the last one is as many vectors as its features need.
+// Panel p holds, for every input k in order, its features' weights: packed[p·P·K + k·width + j] = W[p·P + j, k],
+// zero past N. A tile then reads one contiguous line of the panel per input.
 struct Layout {
   int lanes = 0;  // floats per vector: 16 (AVX-512) or 8 (AVX2)
   int panel = 0;  // features per full panel: 4 vectors on AVX-512, 2 on AVX2

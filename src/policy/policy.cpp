@@ -56,6 +56,7 @@ std::string toml_string(const std::string& s) {
   }
   return out + "\"";
 }
+
 // Rows [begin, end) of a batch's tensor; undefined stays undefined.
 at::Tensor rows_of(const at::Tensor& t, int64_t begin, int64_t end) {
   return t.defined() ? t.slice(0, begin, end) : t;
