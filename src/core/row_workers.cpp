@@ -46,11 +46,12 @@ std::pair<int64_t, int64_t> range(int p, int parts, int64_t rows) {
 }
 }  // namespace
 
-void RowWorkers::run(int64_t rows, const PartFn& fn) {
+int RowWorkers::run(int64_t rows, const PartFn& fn) {
   const int n = parts(rows);
-  if (n == 1) {
+  std::unique_lock<std::mutex> busy(busy_, std::try_to_lock);
+  if (n == 1 || !busy.owns_lock()) {
     fn(0, 0, rows);
-    return;
+    return 1;
   }
   {
     const std::lock_guard<std::mutex> lock(mutex_);
@@ -75,6 +76,7 @@ void RowWorkers::run(int64_t rows, const PartFn& fn) {
   job_ = nullptr;
   for (const auto& e : errors_)
     if (e) std::rethrow_exception(e);
+  return n;
 }
 
 void RowWorkers::work(int index) {

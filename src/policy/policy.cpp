@@ -109,7 +109,9 @@ auto Policy::by_rows(int64_t rows, const Fn& fn) {
   core::RowWorkers& w = *workers_;
   if (w.parts(rows) == 1) return fn(0, rows);
   std::vector<Result> parts(static_cast<size_t>(w.parts(rows)));
-  w.run(rows, [&](int part, int64_t begin, int64_t end) { parts[static_cast<size_t>(part)] = fn(begin, end); });
+  const int used =
+      w.run(rows, [&](int part, int64_t begin, int64_t end) { parts[static_cast<size_t>(part)] = fn(begin, end); });
+  parts.resize(static_cast<size_t>(used));  // fewer when another thread held the workers
   return cat_rows(parts);
 }
 

@@ -77,15 +77,36 @@ TEST(RowWorkers, AnErrorInAnyPartReachesTheCallerAndTheWorkersGoOn) {
   EXPECT_EQ(rows.load(), 4);
 }
 
+// Policy copies share their workers: two threads calling run() at once each get every row computed.
+TEST(RowWorkers, ConcurrentCallersEachGetEveryRow) {
+  RowWorkers w(2);
+  const auto caller = [&w](std::atomic<int64_t>& rows, std::atomic<int>& inline_calls) {
+    for (int i = 0; i < 200; ++i) {
+      std::atomic<int64_t> seen{0};
+      const int parts = w.run(10, [&](int, int64_t begin, int64_t end) { seen += end - begin; });
+      rows += seen.load();
+      if (parts == 1) ++inline_calls;
+    }
+  };
+  std::atomic<int64_t> rows_a{0}, rows_b{0};
+  std::atomic<int> inline_a{0}, inline_b{0};
+  std::thread a([&] { caller(rows_a, inline_a); }), b([&] { caller(rows_b, inline_b); });
+  a.join();
+  b.join();
+  EXPECT_EQ(rows_a.load(), 2000);
+  EXPECT_EQ(rows_b.load(), 2000);
+  EXPECT_EQ(w.run(10, [](int, int64_t, int64_t) {}), 2);  // free again: split
+}
+
 TEST(RowWorkers, OneThreadComputesInlineAndZeroIsRefused) {
   RowWorkers w(1);
   std::thread::id id;
-  w.run(5, [&](int part, int64_t begin, int64_t end) {
+  EXPECT_EQ(w.run(5, [&](int part, int64_t begin, int64_t end) {
     EXPECT_EQ(part, 0);
     EXPECT_EQ(begin, 0);
     EXPECT_EQ(end, 5);
     id = std::this_thread::get_id();
-  });
+  }), 1);
   EXPECT_EQ(id, std::this_thread::get_id());
   EXPECT_THROW(RowWorkers(0), mvam::Error);
   EXPECT_GE(mvam::core::default_row_threads(), 1);

@@ -37,14 +37,16 @@ class RowWorkers {
   /// Parts `rows` rows are split into: min(threads, rows), at least 1.
   int parts(int64_t rows) const;
   /// fn(part, begin, end) for parts(rows) contiguous, near-equal ranges covering [0, rows); part 0 on the caller.
-  /// Returns when every part is done; rethrows the first part's exception, if any.
+  /// Returns when every part is done, with the number of parts; rethrows the first part's exception, if any. While
+  /// another thread's run() holds the workers, the caller computes every row itself as part 0 (and returns 1).
   using PartFn = std::function<void(int part, int64_t begin, int64_t end)>;
-  void run(int64_t rows, const PartFn& fn);
+  int run(int64_t rows, const PartFn& fn);
 
  private:
   void work(int index);
 
   std::vector<std::thread> workers_;
+  std::mutex busy_;  // held by the run() in progress
   std::mutex mutex_;
   std::condition_variable wake_, done_;
   const PartFn* job_ = nullptr;
