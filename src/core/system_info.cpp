@@ -62,6 +62,16 @@ static BlasInfo detect_blas(std::vector<std::string>* candidates) {
   return b;
 }
 
+int blas_threads() {
+  using ThreadsFn = int (*)();
+  static const ThreadsFn get = [] {
+    for (const char* name : {"openblas_get_num_threads", "MKL_Get_Max_Threads"})
+      if (auto f = reinterpret_cast<ThreadsFn>(dlsym(RTLD_DEFAULT, name))) return f;
+    return static_cast<ThreadsFn>(nullptr);
+  }();
+  return get ? get() : 0;
+}
+
 bool set_blas_threads(int threads) {
   using SetFn = void (*)(int);
   // MKL's C entry point by its real name (its lower-case symbol is the Fortran one, which takes a pointer).

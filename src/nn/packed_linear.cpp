@@ -13,6 +13,7 @@
 #include <torch/torch.h>
 
 #include "memoryvam/core/error.h"
+#include "memoryvam/core/system_info.h"
 #include "nn/simd.h"
 
 namespace mvam::nn {
@@ -50,6 +51,22 @@ at::Tensor pack(const at::Tensor& weight, const Layout& l) {
     float* dst = out + n0 * K;  // every panel before this one is full
     for (int64_t j = 0; j < cols; ++j)
       for (int64_t k = 0; k < K; ++k) dst[k * width + j] = w[(n0 + j) * K + k];
+  }
+  return packed;
+}
+
+// The same layout for a matrix W' [N', K'] held as its transpose T [K', N'] (rows ldt apart): each panel line is a
+// piece of one row of T. The backward pass packs this way: Wᵀ from W, and Xᵀ from the layer's input X.
+at::Tensor pack_transposed(const float* t, int64_t k_inputs, int64_t n_features, int64_t ldt, const Layout& l) {
+  int64_t total = 0;
+  for (int64_t n0 = 0; n0 < n_features; n0 += l.panel) total += panel_width(l, n0, n_features) * k_inputs;
+  at::Tensor packed = torch::zeros({total}, torch::kFloat);
+  float* out = packed.data_ptr<float>();
+  for (int64_t n0 = 0; n0 < n_features; n0 += l.panel) {
+    const int64_t width = panel_width(l, n0, n_features), cols = std::min<int64_t>(l.panel, n_features - n0);
+    float* dst = out + n0 * k_inputs;
+    for (int64_t k = 0; k < k_inputs; ++k)
+      std::memcpy(dst + k * width, t + k * ldt + n0, static_cast<size_t>(cols) * sizeof(float));
   }
   return packed;
 }
@@ -213,9 +230,83 @@ Layout layout_for(SimdLimit limit) {
   return {};
 }
 
+// y = x · packedᵀ (+ bias) over units of (panel, block of rows), in parallel when a chunk has ≥ 1 MFLOP: a second
+// thread's start costs more than a smaller one.
+void gemm(const Problem& p, const Layout& l) {
+  const int64_t panels = (p.N + l.panel - 1) / l.panel, blocks = (p.M + kBlockRows - 1) / kBlockRows;
+  const int64_t unit_flops = 2 * std::min(p.M, kBlockRows) * std::min<int64_t>(p.N, l.panel) * p.K;
+  const int64_t grain = std::max<int64_t>(1, (int64_t{1} << 20) / std::max<int64_t>(1, unit_flops));
+  at::parallel_for(0, panels * blocks, grain, [&](int64_t begin, int64_t end) {
+    for (int64_t u = begin; u < end; ++u) {
+      const int64_t n0 = (u / blocks) * l.panel, m0 = (u % blocks) * kBlockRows;
+      const int64_t m1 = std::min(p.M, m0 + kBlockRows);
+#if defined(__x86_64__)
+      if (l.lanes == 16)
+        unit_avx512(p, l, n0, m0, m1);
+      else
+        unit_avx2(p, l, n0, m0, m1);
+#endif
+    }
+  });
+}
+
 bool cpu_float(const at::Tensor& t) {
   return t.device().is_cpu() && t.scalar_type() == torch::kFloat && t.layout() == torch::kStrided;
 }
+
+// ---- training: the same kernel forward and backward ----
+//
+// y = x Wᵀ + b forward; dX = dY W and dW = dYᵀ X are linears too, of packed Wᵀ and packed Xᵀ (both packed per call:
+// an optimiser step changes W every step anyway), and db = Σ dY. With create_graph the backward runs libtorch's
+// differentiable products instead, so a second derivative stays right.
+class PackedLinearFunction : public torch::autograd::Function<PackedLinearFunction> {
+ public:
+  // `bias` is [N], or [0] for none: libtorch 1.13's apply() takes no undefined tensor.
+  static at::Tensor forward(torch::autograd::AutogradContext* ctx, const at::Tensor& x, const at::Tensor& weight,
+                            const at::Tensor& bias) {
+    ctx->save_for_backward({x, weight});
+    ctx->saved_data["bias"] = bias.numel() > 0;
+    return packed_linear(x, weight, bias.numel() > 0 ? bias : at::Tensor());  // runs without grad mode
+  }
+
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
+                                                 torch::autograd::variable_list grads) {
+    const auto saved = ctx->get_saved_variables();
+    const at::Tensor& x = saved[0];
+    const at::Tensor& weight = saved[1];
+    const int64_t N = weight.size(0), K = weight.size(1);
+    const at::Tensor dy = grads[0].reshape({-1, N}).contiguous();
+    const at::Tensor rows = x.reshape({-1, K}).contiguous();
+    const int64_t M = dy.size(0);
+    at::Tensor dx, dw, db;
+    if (at::GradMode::is_enabled()) {  // create_graph: a graph of differentiable products
+      if (ctx->needs_input_grad(0)) dx = dy.matmul(weight).view(x.sizes());
+      if (ctx->needs_input_grad(1)) dw = dy.t().matmul(rows);
+    } else {
+      const Layout l = layout_for(SimdLimit::kWidest);
+      if (ctx->needs_input_grad(0) && M > 0) {
+        dx = torch::empty({M, K}, x.options());
+        const at::Tensor wt = pack_transposed(weight.data_ptr<float>(), N, K, K, l);  // Wᵀ [K, N], packed
+        gemm({dy.data_ptr<float>(), N, wt.data_ptr<float>(), nullptr, dx.data_ptr<float>(), M, K, N}, l);
+        dx = dx.view(x.sizes());
+      } else if (ctx->needs_input_grad(0)) {
+        dx = torch::zeros_like(x);
+      }
+      if (ctx->needs_input_grad(1)) {
+        dw = torch::empty({N, K}, weight.options());
+        if (M == 0) {
+          dw.zero_();
+        } else {
+          const at::Tensor dyt = dy.t().contiguous();                                     // [N, M]
+          const at::Tensor xt = pack_transposed(rows.data_ptr<float>(), M, K, K, l);        // Xᵀ [K, M], packed
+          gemm({dyt.data_ptr<float>(), M, xt.data_ptr<float>(), nullptr, dw.data_ptr<float>(), N, K, M}, l);
+        }
+      }
+    }
+    if (ctx->saved_data["bias"].toBool() && ctx->needs_input_grad(2)) db = dy.sum(0);
+    return {dx, dw, db};
+  }
+};
 
 }  // namespace
 
@@ -258,32 +349,27 @@ at::Tensor packed_linear(const at::Tensor& x, const at::Tensor& weight, const at
     if (rows.stride(1) != 1) rows = rows.contiguous();
     const Layout l = layout_for(limit);
     const at::Tensor packed = packed_weight(weight, l);
-    const Problem p{rows.data_ptr<float>(), rows.stride(0), packed.data_ptr<float>(),
-                    bias.defined() ? bias.data_ptr<float>() : nullptr, y.data_ptr<float>(), M, N, K};
-    // Units of (panel, block of rows), in parallel when a chunk has ≥ 1 MFLOP: a second thread's start costs more
-    // than a smaller one.
-    const int64_t panels = (N + l.panel - 1) / l.panel, blocks = (M + kBlockRows - 1) / kBlockRows;
-    const int64_t unit_flops = 2 * std::min(M, kBlockRows) * std::min<int64_t>(N, l.panel) * K;
-    const int64_t grain = std::max<int64_t>(1, (int64_t{1} << 20) / std::max<int64_t>(1, unit_flops));
-    at::parallel_for(0, panels * blocks, grain, [&](int64_t begin, int64_t end) {
-      for (int64_t u = begin; u < end; ++u) {
-        const int64_t n0 = (u / blocks) * l.panel, m0 = (u % blocks) * kBlockRows;
-        const int64_t m1 = std::min(M, m0 + kBlockRows);
-#if defined(__x86_64__)
-        if (l.lanes == 16)
-          unit_avx512(p, l, n0, m0, m1);
-        else
-          unit_avx2(p, l, n0, m0, m1);
-#endif
-      }
-    });
+    gemm({rows.data_ptr<float>(), rows.stride(0), packed.data_ptr<float>(),
+          bias.defined() ? bias.data_ptr<float>() : nullptr, y.data_ptr<float>(), M, N, K},
+         l);
   }
   if (record.isActive() && record.needsOutputs()) record.setOutputs(std::vector<c10::IValue>{y});
   return y;
 }
 
+bool packed_linear_trains(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias) {
+  if (!at::GradMode::is_enabled() || core::blas_threads() != 1) return false;
+  // The inference checks, with grad mode off so that they look at everything but the gradient.
+  const at::AutoGradMode no_grad(false);
+  return packed_linear_applies(x, weight, bias) &&
+         (x.requires_grad() || weight.requires_grad() || (bias.defined() && bias.requires_grad()));
+}
+
 at::Tensor linear(const torch::nn::Linear& layer, const at::Tensor& x) {
   if (packed_linear_applies(x, layer->weight, layer->bias)) return packed_linear(x, layer->weight, layer->bias);
+  if (packed_linear_trains(x, layer->weight, layer->bias))
+    return PackedLinearFunction::apply(x, layer->weight,
+                                       layer->bias.defined() ? layer->bias : torch::empty({0}, x.options()));
   return layer.ptr()->forward(x);
 }
 
@@ -305,7 +391,7 @@ void clear_packed_weight_cache() {
   c.entries.clear();
 }
 
-core::MatmulPeak measure_inference_matmul_peak(const c10::Device& device) {
+core::MatmulPeak measure_best_matmul_peak(const c10::Device& device) {
   const int64_t n = core::matmul_peak_size(device);
   core::MatmulPeak best = core::measure_matmul_peak(n, 10, device);
   if (!device.is_cpu() || !packed_linear_supported()) return best;

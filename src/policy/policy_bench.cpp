@@ -109,7 +109,7 @@ PolicyBenchResult bench_policy(const core::Config& cfg, const PolicyBenchOptions
   policy.set_batch_threads(1);
   r.call_census = core::take_op_census([&] { policy.infer_batch(counted, instr); });
   policy.set_batch_threads(batch_threads);
-  r.matmul_peak_gflops = nn::measure_inference_matmul_peak(policy.model()->device()).gflops;
+  r.matmul_peak_gflops = nn::measure_best_matmul_peak(policy.model()->device()).gflops;
 
   // A chunked episode: replan every n steps, observe in between.
   ActionChunker chunker(policy, B, options.episode_steps, 0);

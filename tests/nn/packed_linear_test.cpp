@@ -3,6 +3,7 @@
 #include <torch/torch.h>
 
 #include "memoryvam/core/op_census.h"
+#include "memoryvam/core/system_info.h"
 #include "support/error_of.h"
 #include "support/fixture.h"
 
@@ -127,6 +128,82 @@ TEST(PackedLinear, StandsAsideForGradientsAndOtherTensors) {
     inference_weight = torch::randn({8, 32});
   }
   EXPECT_FALSE(packed_linear_applies(x, inference_weight));  // no version counter to tell the cache of a change
+}
+
+// One BLAS thread for a scope (the training path's condition), the previous count restored after.
+class OneBlasThread {
+ public:
+  OneBlasThread() : before_(mvam::core::blas_threads()) { mvam::core::set_blas_threads(1); }
+  ~OneBlasThread() {
+    if (before_ > 0) mvam::core::set_blas_threads(before_);
+  }
+
+ private:
+  int before_;
+};
+
+TEST(PackedLinear, TrainsWithTorchsGradientsWhereTheBlasRunsOneThread) {
+  SKIP_WITHOUT_KERNEL();
+  const OneBlasThread one;
+  if (mvam::core::blas_threads() != 1) GTEST_SKIP() << "this BLAS reports no thread count";
+  torch::manual_seed(3);
+  for (const auto& [rows, K, N] : std::vector<std::tuple<int64_t, int64_t, int64_t>>{
+           {1, 16, 8}, {7, 33, 20}, {48, 128, 128}, {300, 96, 136}, {0, 16, 8}}) {
+    SCOPED_TRACE("rows " + std::to_string(rows) + ", K " + std::to_string(K) + ", N " + std::to_string(N));
+    torch::nn::Linear layer(K, N);
+    const at::Tensor x0 = torch::randn({2, rows, K}), dy = torch::randn({2, rows, N});
+    ASSERT_TRUE(mvam::nn::packed_linear_trains(x0.requires_grad_(true), layer->weight, layer->bias));
+    // The kernel's gradients against torch's, for the input, the weight and the bias.
+    const auto grads = [&](bool kernel) {
+      layer->zero_grad();
+      const at::Tensor x = x0.detach().clone().requires_grad_(true);
+      const at::Tensor y = kernel ? mvam::nn::linear(layer, x) : layer->forward(x);
+      y.backward(dy);
+      return std::make_tuple(y.detach(), x.grad(), layer->weight.grad().clone(), layer->bias.grad().clone());
+    };
+    const auto [y1, dx1, dw1, db1] = grads(true);
+    const auto [y0, dx0, dw0, db0] = grads(false);
+    EXPECT_TRUE(mvam::test::all_close(y1, y0, 2e-5, 2e-5));
+    EXPECT_TRUE(mvam::test::all_close(dx1, dx0, 2e-5, 2e-5));
+    EXPECT_TRUE(mvam::test::all_close(dw1, dw0, 1e-4, 1e-4)) << "max |diff| " << mvam::test::max_abs_diff(dw1, dw0);
+    EXPECT_TRUE(mvam::test::all_close(db1, db0, 1e-5, 1e-5));
+  }
+  // A frozen layer still passes the input's gradient; an input without one still trains the weight.
+  torch::nn::Linear frozen(32, 16);
+  frozen->weight.requires_grad_(false);
+  frozen->bias.requires_grad_(false);
+  const at::Tensor x = torch::randn({5, 32}).requires_grad_(true);
+  mvam::nn::linear(frozen, x).sum().backward();
+  EXPECT_TRUE(mvam::test::all_close(x.grad(), frozen->weight.sum(0).expand({5, 32}), 1e-5, 1e-5));
+  torch::nn::Linear open(32, 16);
+  mvam::nn::linear(open, torch::randn({5, 32})).sum().backward();
+  EXPECT_TRUE(open->weight.grad().defined());
+  // A layer without a bias.
+  torch::nn::Linear plain(torch::nn::LinearOptions(32, 16).bias(false));
+  const at::Tensor xp = torch::randn({5, 32});
+  mvam::nn::linear(plain, xp).sum().backward();
+  const at::Tensor dw = plain->weight.grad().clone();
+  plain->zero_grad();
+  plain->forward(xp).sum().backward();
+  EXPECT_TRUE(mvam::test::all_close(dw, plain->weight.grad(), 1e-5, 1e-5));
+  // create_graph: the backward is a differentiable graph, so a second derivative is libtorch's.
+  const at::Tensor w = torch::randn({4, 6}).requires_grad_(true);
+  torch::nn::Linear second(6, 4);
+  second->weight.set_data(w.detach());
+  const at::Tensor xs = torch::randn({3, 6}).requires_grad_(true);
+  const at::Tensor gx = torch::autograd::grad({mvam::nn::linear(second, xs).pow(2).sum()}, {xs}, {}, true, true)[0];
+  EXPECT_TRUE(gx.requires_grad());
+  gx.sum().backward();
+  EXPECT_TRUE(second->weight.grad().defined());
+}
+
+TEST(PackedLinear, TrainsThroughTorchWithTwoBlasThreads) {
+  const int before = mvam::core::blas_threads();
+  if (before == 0) GTEST_SKIP() << "this BLAS reports no thread count";
+  mvam::core::set_blas_threads(2);
+  torch::nn::Linear layer(32, 8);
+  EXPECT_FALSE(mvam::nn::packed_linear_trains(torch::randn({4, 32}), layer->weight, layer->bias));
+  mvam::core::set_blas_threads(before);
 }
 
 TEST(PackedLinear, ACensusCountsItAsOneOperatorWithItsFlops) {

@@ -26,7 +26,7 @@ void add_bench_memory_command(CLI::App& app) {
     const auto mc = memory::MemoryConfig::from(cfg);
     bo->device = core::device_from_config(cfg);
     const auto rows = memory::bench_recap(mc, *bo);
-    const auto peak = nn::measure_inference_matmul_peak(bo->device);
+    const auto peak = nn::measure_best_matmul_peak(bo->device);
     if (*json) {
       nlohmann::json out = nlohmann::json::array();
       for (const auto& r : rows)

@@ -13,7 +13,7 @@
 #endif
 #include "memoryvam/core/device.h"
 #include "memoryvam/core/error.h"
-#include "memoryvam/core/matmul_peak.h"
+#include "memoryvam/nn/packed_linear.h"
 #include "memoryvam/train/train_bench.h"
 #include "memoryvam/train/training_data.h"
 
@@ -65,7 +65,7 @@ void add_bench_train_command(CLI::App& app) {
     }
     if (!scratch.empty()) std::filesystem::remove_all(scratch);
     const c10::Device device = core::device_from_config(cfg);
-    const auto peak = core::measure_matmul_peak(core::matmul_peak_size(device), 10, device);
+    const auto peak = nn::measure_best_matmul_peak(device);
     if (*json) {
       nlohmann::json out = nlohmann::json::array();
       for (const auto& r : rows) {
@@ -79,7 +79,8 @@ void add_bench_train_command(CLI::App& app) {
                                          {"steps", bo->steps}, {"rows", out}}.dump(2).c_str());
       return;
     }
-    std::printf("matmul peak (%lldx%lld float32, measured now): %.1f GFLOP/s; medians of %lld steps (ms)\n",
+    std::printf("matmul peak (%lldx%lld float32, the faster of libtorch's and packed_linear, measured now): %.1f "
+                "GFLOP/s; medians of %lld steps (ms)\n",
                 static_cast<long long>(peak.size), static_cast<long long>(peak.size), peak.gflops,
                 static_cast<long long>(bo->steps));
     std::printf("%-7s %-8s %3s %6s %8s | %8s %7s %7s %8s %7s %7s | %8s %9s | %8s %9s %6s\n", "stage", "variant", "thr",

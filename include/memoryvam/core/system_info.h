@@ -28,6 +28,9 @@ struct SystemInfo {
 
 SystemInfo system_info();
 
+/// The loaded BLAS's own thread count now (OpenBLAS or MKL, found by symbol once), 0 where it does not say.
+int blas_threads();
+
 /// Sets the loaded BLAS's own thread count (OpenBLAS or MKL, found by symbol); false where the library has no such
 /// call. libtorch's intra-op threads are separate (torch::set_num_threads).
 bool set_blas_threads(int threads);

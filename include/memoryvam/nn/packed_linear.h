@@ -9,10 +9,15 @@
 //
 //   at::Tensor y = mvam::nn::linear(to_q, x);   // to_q(x), by the kernel where packed_linear_applies
 //
-// It records no autograd graph (training keeps torch's Linear). Each output is its bias plus the products in input
-// order, one fused multiply-add each, summed by one thread: the same bits on every call, for any thread count, row
-// count or batch (a row's result does not depend on the rows beside it), and on AVX-512 and AVX2. The BLAS sums in
-// another order, so the kernel equals torch's linear to float rounding (tests/nn/packed_linear_test.cpp).
+// packed_linear itself records no autograd graph. Each output is its bias plus the products in input order, one
+// fused multiply-add each, summed by one thread: the same bits on every call, for any thread count, row count or
+// batch (a row's result does not depend on the rows beside it), and on AVX-512 and AVX2. The BLAS sums in another
+// order, so the kernel equals torch's linear to float rounding (tests/nn/packed_linear_test.cpp).
+//
+// Training: where the BLAS runs one thread (the reproduce's lanes, OPENBLAS_NUM_THREADS=1), nn::linear also trains
+// through the kernel: an autograd function whose backward computes dX = dY W and dW = dYᵀ X as packed products too
+// (1.2–1.9× torch's forward and backward at training shapes, bench/README.md). With two BLAS threads OpenBLAS uses
+// both cores and is faster (0.7–0.9×), so torch's Linear trains there.
 //
 // The packed copies cost memory: as much again as the weights used this way (packed_weight_cache_stats()). A copy
 // is repacked when its weight changes (its version counter moves); a freed weight's copy goes at the next packing
@@ -40,7 +45,12 @@ bool packed_linear_applies(const at::Tensor& x, const at::Tensor& weight, const 
 at::Tensor packed_linear(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias,
                          SimdLimit limit = SimdLimit::kWidest);
 
-/// layer(x): packed_linear where it applies, the layer's own forward otherwise.
+/// Whether nn::linear trains x Wᵀ + b through the kernel: a gradient to record, the BLAS on one thread, and
+/// otherwise what packed_linear takes.
+bool packed_linear_trains(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias = {});
+
+/// layer(x): packed_linear where it applies, its autograd function where packed_linear_trains, the layer's own
+/// forward otherwise.
 at::Tensor linear(const torch::nn::Linear& layer, const at::Tensor& x);
 
 /// The packed copies held now: how many weights and their bytes.
@@ -53,9 +63,9 @@ PackedWeightCacheStats packed_weight_cache_stats();
 /// Drops every packed copy (they are made again on the next call that needs one).
 void clear_packed_weight_cache();
 
-/// The yardstick for inference rates: on a CPU packed_linear runs on, the faster of libtorch's sgemm
+/// The yardstick for the benchmarks' rates: on a CPU packed_linear runs on, the faster of libtorch's sgemm
 /// (core::measure_matmul_peak, its BLAS threads as they are now) and packed_linear at n × n by n × n, one thread;
 /// elsewhere libtorch's alone.
-core::MatmulPeak measure_inference_matmul_peak(const c10::Device& device = c10::Device(c10::kCPU));
+core::MatmulPeak measure_best_matmul_peak(const c10::Device& device = c10::Device(c10::kCPU));
 
 }  // namespace mvam::nn

@@ -53,7 +53,7 @@ struct PolicyBenchResult {
   int64_t episode_steps = 0, episode_replans = 0;
   /// What one more infer() call (untimed) asked of the machine, by stage scope (kScope* of policy.h).
   core::OpCensus call_census;
-  /// The machine's matmul rate with the same threads (nn::measure_inference_matmul_peak), the stages' yardstick.
+  /// The machine's matmul rate with the same threads (nn::measure_best_matmul_peak), the stages' yardstick.
   double matmul_peak_gflops = 0;
 };
 
