@@ -21,7 +21,8 @@ void add_bench_policy_command(CLI::App& app) {
   cmd->add_option("--steps", bo->episode_steps, "control steps of the chunked episode")->capture_default_str();
   cmd->add_option("--envs", bo->num_envs, "environments in lockstep (one batched call)")->capture_default_str();
   cmd->add_option("--threads", bo->threads, "libtorch intra-op threads (0: default)")->capture_default_str();
-  cmd->add_option("--blas-threads", bo->blas_threads, "BLAS threads (0: the library's default), as serve's option")
+  cmd->add_option("--blas-threads", bo->blas_threads,
+                  "BLAS threads (0: as the process has them: OPENBLAS_NUM_THREADS, else 1), as serve's option")
       ->capture_default_str()
       ->check(CLI::Range(int64_t{0}, int64_t{256}));
   cmd->add_flag("--json", *json, "print JSON instead of a table");

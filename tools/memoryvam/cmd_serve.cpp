@@ -46,10 +46,12 @@ void add_serve_command(CLI::App& app) {
                   "wait after a frame for other connections' frames to plan in the same batched call")
       ->capture_default_str()
       ->check(CLI::Range(0.0, 1000.0));
-  cmd->add_option("--set", a->overrides, "runtime override: policy.replan_every, policy.max_steps, policy.batch_threads, cue_gate.tau or run.device");
+  cmd->add_option("--set", a->overrides,
+                  "runtime override: policy.replan_every, policy.max_steps, policy.batch_threads, cue_gate.tau or "
+                  "run.device");
   cmd->add_option("--blas-threads", a->blas_threads,
-                  "BLAS threads (0 = the library's default); a second one gives the policy call the same latency at "
-                  "twice the CPU (bench/README.md)")
+                  "BLAS threads (0 = as the process has them: OPENBLAS_NUM_THREADS, else 1); a second one makes the "
+                  "policy call slower (bench/README.md)")
       ->capture_default_str()
       ->check(CLI::Range(int64_t{0}, int64_t{256}));
   cmd->callback([a] {

@@ -1,6 +1,7 @@
 // memoryvam: the command-line front end. Each subcommand is registered from its own file (commands.h).
 #include <algorithm>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <string>
 
@@ -11,12 +12,18 @@
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/interrupt.h"
 #include "memoryvam/core/log.h"
+#include "memoryvam/core/system_info.h"
 
 int main(int argc, char** argv) {
   // Before any tensor exists: freed tensor memory stays in the process (allocator.h says why).
   mvam::core::configure_allocator();
   mvam::core::init_logging();
   mvam::core::install_stop_handlers();
+  // One BLAS thread unless the environment says otherwise: memoryvam's own kernel does the linears on one thread,
+  // and a second OpenBLAS thread made every measured policy call and training step slower, not faster
+  // (bench/README.md, "Training through packed_linear"; serve and bench policy take --blas-threads).
+  if (const char* env = std::getenv("OPENBLAS_NUM_THREADS"); env == nullptr || *env == '\0')
+    mvam::core::set_blas_threads(1);
   CLI::App app{"memoryvam: episodic memory for video-world-model robot policies"};
   app.require_subcommand(1);
   mvam::cli::add_doctor_command(app);

@@ -24,7 +24,7 @@ struct PolicyBenchOptions {
   int64_t num_envs = 1;
   /// Intra-op threads for libtorch (0 = leave libtorch's default).
   int64_t threads = 0;
-  /// The BLAS's own threads (0 = leave the library's default). One, as `memoryvam serve` runs: with the runtime's
+  /// The BLAS's own threads (0 = leave them as they are). One, as `memoryvam serve` runs: with the runtime's
   /// linears on packed_linear, a second BLAS thread only spins beside the convolutions (bench/README.md).
   int64_t blas_threads = 1;
 };
