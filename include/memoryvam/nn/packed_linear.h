@@ -1,5 +1,5 @@
 #pragma once
-// A linear layer's forward on the CPU, for inference, from a packed copy of its weight.
+// A linear layer on the CPU from a packed copy of its weight: inference, and training where the BLAS runs one thread.
 //
 // torch's linear goes to OpenBLAS, which packs the weight again on every call and which this machine's environment
 // pins to its AVX2 (Haswell) kernels: 80–110 GFLOP/s at the runtime's 128-row products, 40–75 on a handful of rows,
@@ -14,7 +14,7 @@
 // batch (a row's result does not depend on the rows beside it), and on AVX-512 and AVX2. The BLAS sums in another
 // order, so the kernel equals torch's linear to float rounding (tests/nn/packed_linear_test.cpp).
 //
-// Training: where the BLAS runs one thread (the reproduce's lanes, OPENBLAS_NUM_THREADS=1), nn::linear also trains
+// Training: where the BLAS runs one thread (the memoryvam CLI's default, and the reproduce's lanes), nn::linear trains
 // through the kernel: an autograd function whose backward computes dX = dY W and dW = dYᵀ X as packed products too
 // (1.2–1.9× torch's forward and backward at training shapes, bench/README.md). With two BLAS threads OpenBLAS uses
 // both cores and is faster (0.7–0.9×), so torch's Linear trains there.
