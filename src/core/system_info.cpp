@@ -43,11 +43,10 @@ static BlasInfo detect_blas(std::vector<std::string>* candidates) {
   }
   // Symbols tell the implementation apart even when the file is the generic libblas.so.3 alternative.
   using ConfigFn = char* (*)();
-  using ThreadsFn = int (*)();
   if (auto cfg = reinterpret_cast<ConfigFn>(dlsym(RTLD_DEFAULT, "openblas_get_config"))) {
     b.vendor = "OpenBLAS";
     b.details = cfg();
-    if (auto th = reinterpret_cast<ThreadsFn>(dlsym(RTLD_DEFAULT, "openblas_get_num_threads"))) b.threads = th();
+    b.threads = blas_threads();
     // The kernels decide its speed: a DYNAMIC_ARCH build picks them for the CPU unless OPENBLAS_CORETYPE names them.
     if (auto core = reinterpret_cast<ConfigFn>(dlsym(RTLD_DEFAULT, "openblas_get_corename"))) b.kernels = core();
     if (const char* forced = std::getenv("OPENBLAS_CORETYPE"); forced && *forced) b.kernels_env = forced;

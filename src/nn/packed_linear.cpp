@@ -1,7 +1,6 @@
 #include "memoryvam/nn/packed_linear.h"
 
 #include <algorithm>
-#include <chrono>
 #include <cstring>
 #include <mutex>
 #include <string>
@@ -39,24 +38,9 @@ int64_t panel_width(const Layout& l, int64_t n0, int64_t N) {
   return (cols + l.lanes - 1) / l.lanes * l.lanes;
 }
 
-at::Tensor pack(const at::Tensor& weight, const Layout& l) {
-  const int64_t N = weight.size(0), K = weight.size(1);
-  int64_t total = 0;
-  for (int64_t n0 = 0; n0 < N; n0 += l.panel) total += panel_width(l, n0, N) * K;
-  at::Tensor packed = torch::zeros({total}, weight.options());
-  const float* w = weight.data_ptr<float>();
-  float* out = packed.data_ptr<float>();
-  for (int64_t n0 = 0; n0 < N; n0 += l.panel) {
-    const int64_t width = panel_width(l, n0, N), cols = std::min<int64_t>(l.panel, N - n0);
-    float* dst = out + n0 * K;  // every panel before this one is full
-    for (int64_t j = 0; j < cols; ++j)
-      for (int64_t k = 0; k < K; ++k) dst[k * width + j] = w[(n0 + j) * K + k];
-  }
-  return packed;
-}
-
-// The same layout for a matrix W' [N', K'] held as its transpose T [K', N'] (rows ldt apart): each panel line is a
-// piece of one row of T. The backward pass packs this way: Wᵀ from W, and Xᵀ from the layer's input X.
+// The layout for a matrix W' [N', K'] held as its transpose T [K', N'] (rows ldt apart): each panel line is a piece
+// of one row of T. A weight packs this way from its transpose, and the backward pass packs Wᵀ from W and Xᵀ from the
+// layer's input X.
 at::Tensor pack_transposed(const float* t, int64_t k_inputs, int64_t n_features, int64_t ldt, const Layout& l) {
   int64_t total = 0;
   for (int64_t n0 = 0; n0 < n_features; n0 += l.panel) total += panel_width(l, n0, n_features) * k_inputs;
@@ -69,6 +53,12 @@ at::Tensor pack_transposed(const float* t, int64_t k_inputs, int64_t n_features,
       std::memcpy(dst + k * width, t + k * ldt + n0, static_cast<size_t>(cols) * sizeof(float));
   }
   return packed;
+}
+
+// A weight W [N, K] packed: from its transpose, so that every panel line is one contiguous copy.
+at::Tensor pack(const at::Tensor& weight, const Layout& l) {
+  const at::Tensor t = weight.t().contiguous();  // [K, N]
+  return pack_transposed(t.data_ptr<float>(), weight.size(1), weight.size(0), weight.size(0), l);
 }
 
 // ---- the cache of packed weights ----
@@ -312,15 +302,25 @@ class PackedLinearFunction : public torch::autograd::Function<PackedLinearFuncti
 
 bool packed_linear_supported(SimdLimit limit) { return layout_for(limit).lanes > 0; }
 
-bool packed_linear_applies(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias, SimdLimit limit) {
+namespace {
+// Everything packed_linear needs but the absence of a gradient to record.
+bool kernel_takes(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias, SimdLimit limit) {
   if (!packed_linear_supported(limit) || !x.defined() || !weight.defined() || x.dim() < 1 || weight.dim() != 2)
     return false;
   if (!cpu_float(x) || !cpu_float(weight) || !weight.is_contiguous() || weight.is_inference() ||
       x.size(-1) != weight.size(1))
     return false;
-  if (bias.defined() && !cpu_float(bias)) return false;
-  const bool wants_grad = x.requires_grad() || weight.requires_grad() || (bias.defined() && bias.requires_grad());
-  return !(wants_grad && at::GradMode::is_enabled());
+  return !bias.defined() || cpu_float(bias);
+}
+
+bool records_grad(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias) {
+  const bool wants = x.requires_grad() || weight.requires_grad() || (bias.defined() && bias.requires_grad());
+  return wants && at::GradMode::is_enabled();
+}
+}  // namespace
+
+bool packed_linear_applies(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias, SimdLimit limit) {
+  return kernel_takes(x, weight, bias, limit) && !records_grad(x, weight, bias);
 }
 
 at::Tensor packed_linear(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias, SimdLimit limit) {
@@ -358,11 +358,8 @@ at::Tensor packed_linear(const at::Tensor& x, const at::Tensor& weight, const at
 }
 
 bool packed_linear_trains(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias) {
-  if (!at::GradMode::is_enabled() || core::blas_threads() != 1) return false;
-  // The inference checks, with grad mode off so that they look at everything but the gradient.
-  const at::AutoGradMode no_grad(false);
-  return packed_linear_applies(x, weight, bias) &&
-         (x.requires_grad() || weight.requires_grad() || (bias.defined() && bias.requires_grad()));
+  return records_grad(x, weight, bias) && core::blas_threads() == 1 &&
+         kernel_takes(x, weight, bias, SimdLimit::kWidest);
 }
 
 at::Tensor linear(const torch::nn::Linear& layer, const at::Tensor& x) {
@@ -397,16 +394,8 @@ core::MatmulPeak measure_best_matmul_peak(const c10::Device& device) {
   if (!device.is_cpu() || !packed_linear_supported()) return best;
   torch::NoGradGuard no_grad;
   const at::Tensor x = torch::randn({n, n}), w = torch::randn({n, n});
-  packed_linear(x, w, {});  // warm-up: the weight packed
-  std::vector<double> seconds;
-  for (int r = 0; r < 10; ++r) {
-    const auto t0 = std::chrono::steady_clock::now();
-    packed_linear(x, w, {});
-    seconds.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
-  }
-  std::sort(seconds.begin(), seconds.end());
-  best.gflops = std::max(best.gflops, 2.0 * static_cast<double>(n) * n * n / seconds[seconds.size() / 2] / 1e9);
-  return best;
+  const core::MatmulPeak kernel = core::measure_matmul_rate(n, 10, [&] { packed_linear(x, w, {}); }, device);
+  return kernel.gflops > best.gflops ? kernel : best;
 }
 
 }  // namespace mvam::nn

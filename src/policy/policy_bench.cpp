@@ -70,7 +70,7 @@ PolicyBenchResult bench_policy(const core::Config& cfg, const PolicyBenchOptions
   r.parameters = core::count_parameters(*policy.model());
   r.threads = torch::get_num_threads();
   r.batch_threads = policy.batch_threads();
-  r.blas_threads = core::system_info().blas.threads;
+  r.blas_threads = core::blas_threads();
 
   // Full infer() calls, one per control step of a fresh episode.
   policy.reset(B);
