@@ -2,6 +2,7 @@
 
 #include <chrono>
 #include <filesystem>
+#include <random>
 
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
@@ -20,15 +21,45 @@ namespace {
 
 std::vector<float> to_floats(const double* v, size_t n) { return std::vector<float>(v, v + n); }
 
+// The expert's actions with random pauses between them (CollectOptions::pause_rate); without pauses, the expert's.
+class PausingExpert {
+ public:
+  PausingExpert(sim::Expert& expert, const CollectOptions& o, uint64_t episode_seed)
+      : expert_(expert), rate_(o.pause_rate), max_(o.pause_max), rng_(core::derive_seed(episode_seed, "pause")) {}
+
+  sim::Action act(const sim::Env& env) {
+    if (left_ == 0 && rate_ > 0.0 && std::uniform_real_distribution<double>(0.0, 1.0)(rng_) < rate_)
+      left_ = std::uniform_int_distribution<int>(1, max_)(rng_);
+    if (left_ > 0) {
+      // Hold still: no motion, the grip as last commanded (a held object stays held).
+      --left_;
+      return sim::Action{0, 0, 0, 0, 0, 0, last_grip_};
+    }
+    const sim::Action a = expert_.act(env);
+    last_grip_ = a[6];
+    return a;
+  }
+
+ private:
+  sim::Expert& expert_;
+  double rate_;
+  int max_;
+  std::mt19937_64 rng_;
+  int left_ = 0;
+  float last_grip_ = -1.0f;  // the fingers start open
+};
+
 // One expert episode, the observation before each action, as the dataset stores it.
-data::Episode run_expert_episode(sim::Env& env, sim::Expert& expert, uint64_t seed, bool* success) {
+data::Episode run_expert_episode(sim::Env& env, sim::Expert& expert, const CollectOptions& o, uint64_t seed,
+                                 bool* success) {
   const auto& spec = env.task();
   sim::Observation obs = env.reset(seed);
   data::EpisodeBuilder builder(spec.name, spec.instruction, seed, obs.height, obs.width,
                                static_cast<int64_t>(obs.joint_states.size()));
+  PausingExpert actor(expert, o, seed);
   sim::StepResult r;
   do {
-    const sim::Action a = expert.act(env);
+    const sim::Action a = actor.act(env);
     r = env.step(a);
     data::StepRecord s;
     s.agentview_rgb = obs.agentview_rgb.data();
@@ -52,6 +83,9 @@ data::Episode run_expert_episode(sim::Env& env, sim::Expert& expert, uint64_t se
 
 CollectSummary collect_demonstrations(const std::string& task, const std::string& out_path, const CollectOptions& o) {
   if (o.episodes < 1) throw Error("collect: episodes must be >= 1, got " + std::to_string(o.episodes));
+  if (!(o.pause_rate >= 0.0 && o.pause_rate < 1.0))
+    throw Error(fmt::format("collect: pause rate must be in [0, 1), got {}", o.pause_rate));
+  if (o.pause_max < 1) throw Error(fmt::format("collect: pause max must be >= 1 step, got {}", o.pause_max));
   const auto& spec = sim::find_task(task);
   sim::EnvOptions env_opts;
   env_opts.resolution = o.resolution;
@@ -78,7 +112,7 @@ CollectSummary collect_demonstrations(const std::string& task, const std::string
         core::derive_seed(o.seed, fmt::format("collect/{}/{}", spec.name, s.attempts)) | kCollectionSeedBit;
     ++s.attempts;
     bool ok = false;
-    data::Episode ep = run_expert_episode(env, *expert, seed, &ok);
+    data::Episode ep = run_expert_episode(env, *expert, o, seed, &ok);
     s.successes += ok ? 1 : 0;
     if (!ok && !o.keep_failed) {
       spdlog::debug("collect {}: expert failed on seed {} ({} steps); dropped", spec.name, seed, ep.length());

@@ -11,6 +11,11 @@
 // and collection continues with further seeds until `episodes` successes are written; keep_failed writes them too
 // (attribute success = 0). Episode seeds are derived from (seed, task, attempt) with the top bit set
 // (kCollectionSeedBit); evaluation seeds are seed_base + i below 2^62, so the two sets are disjoint by construction.
+//
+// Pauses (pause_rate > 0) vary a demonstration's rhythm: before any expert step a pause may start, and for its
+// 1..pause_max steps the gripper holds still (zero motion, the last grip command). Every demonstration of a task
+// otherwise has the same rhythm, so elapsed time alone tells how far it has come (docs/results.md, "second look"),
+// and a memory trained on them learns the clock instead of the task's events.
 #include <cstdint>
 #include <string>
 
@@ -25,6 +30,8 @@ struct CollectOptions {
   int resolution = 128;   ///< square camera resolution
   int compression = 4;    ///< gzip level 0-9 for the images
   bool keep_failed = false;
+  double pause_rate = 0.0;  ///< probability that a pause starts before an expert step, in [0, 1)
+  int pause_max = 20;       ///< a pause lasts 1..pause_max steps (uniform)
 };
 
 struct CollectSummary {
@@ -34,7 +41,8 @@ struct CollectSummary {
 };
 
 /// Collects into `out_path` (written under a temporary name, renamed when complete), then re-reads the last
-/// episode and checks it equals what was written. Throws mvam::Error for an unknown task, when the expert fails
+/// episode and checks it equals what was written. Pauses are drawn from the episode's seed, so a file is the same
+/// on every run. Throws mvam::Error for an unknown task, for pause options out of range, when the expert fails
 /// so often that 2·episodes + 10 attempts do not yield enough successes, or when the read-back check fails.
 CollectSummary collect_demonstrations(const std::string& task, const std::string& out_path, const CollectOptions& options);
 
