@@ -21,23 +21,31 @@ namespace {
 
 std::vector<float> to_floats(const double* v, size_t n) { return std::vector<float>(v, v + n); }
 
-// The expert's actions with random pauses between them (CollectOptions::pause_rate); without pauses, the expert's.
+// The expert with random pauses between its steps (CollectOptions::pause_rate). A paused step executes no motion
+// (the grip as last executed) but is labelled with the expert's command for that state, the one it executes when
+// the pause ends: a pause perturbs time, like DART's injected noise perturbs the state, and the label stays the
+// expert's, so a policy learns from the pauses' histories without learning to pause.
 class PausingExpert {
  public:
+  struct Step {
+    sim::Action executed, label;
+  };
+
   PausingExpert(sim::Expert& expert, const CollectOptions& o, uint64_t episode_seed)
       : expert_(expert), rate_(o.pause_rate), max_(o.pause_max), rng_(core::derive_seed(episode_seed, "pause")) {}
 
-  sim::Action act(const sim::Env& env) {
-    if (left_ == 0 && rate_ > 0.0 && std::uniform_real_distribution<double>(0.0, 1.0)(rng_) < rate_)
-      left_ = std::uniform_int_distribution<int>(1, max_)(rng_);
-    if (left_ > 0) {
-      // Hold still: no motion, the grip as last commanded (a held object stays held).
-      --left_;
-      return sim::Action{0, 0, 0, 0, 0, 0, last_grip_};
+  Step act(const sim::Env& env) {
+    if (left_ == 0) {
+      next_ = expert_.act(env);
+      if (rate_ > 0.0 && std::uniform_real_distribution<double>(0.0, 1.0)(rng_) < rate_)
+        left_ = std::uniform_int_distribution<int>(1, max_)(rng_);
     }
-    const sim::Action a = expert_.act(env);
-    last_grip_ = a[6];
-    return a;
+    if (left_ > 0) {
+      --left_;
+      return {sim::Action{0, 0, 0, 0, 0, 0, grip_}, next_};
+    }
+    grip_ = next_[6];
+    return {next_, next_};
   }
 
  private:
@@ -46,7 +54,8 @@ class PausingExpert {
   int max_;
   std::mt19937_64 rng_;
   int left_ = 0;
-  float last_grip_ = -1.0f;  // the fingers start open
+  sim::Action next_{};
+  float grip_ = -1.0f;  // the fingers start open
 };
 
 // One expert episode, the observation before each action, as the dataset stores it.
@@ -59,8 +68,8 @@ data::Episode run_expert_episode(sim::Env& env, sim::Expert& expert, const Colle
   PausingExpert actor(expert, o, seed);
   sim::StepResult r;
   do {
-    const sim::Action a = actor.act(env);
-    r = env.step(a);
+    const PausingExpert::Step a = actor.act(env);
+    r = env.step(a.executed);
     data::StepRecord s;
     s.agentview_rgb = obs.agentview_rgb.data();
     s.eye_in_hand_rgb = obs.eye_in_hand_rgb.data();
@@ -68,7 +77,7 @@ data::Episode run_expert_episode(sim::Env& env, sim::Expert& expert, const Colle
     s.ee_ori = to_floats(obs.ee_ori.data(), 3);
     s.gripper_states = to_floats(obs.gripper_states.data(), 2);
     s.joint_states = to_floats(obs.joint_states.data(), obs.joint_states.size());
-    s.action.assign(a.begin(), a.end());
+    s.action.assign(a.label.begin(), a.label.end());
     s.reward = static_cast<float>(r.reward);
     s.done = r.done;
     s.subgoal_progress = r.subgoals_done;

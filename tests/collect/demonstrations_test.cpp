@@ -1,5 +1,5 @@
 // Demonstration collection: the expert's pauses (CollectOptions::pause_rate) vary the rhythm, hold the gripper still
-// without changing the grip, are the same on every run, and still give successful demonstrations.
+// under the expert's label, are the same on every run, and still give successful demonstrations.
 #include "memoryvam/collect/demonstrations.h"
 
 #include <gtest/gtest.h>
@@ -20,9 +20,12 @@ std::vector<data::Episode> read_all(const std::string& path) {
   return out;
 }
 
-// Steps whose action has no motion at all (a pause, or a stretch where the expert itself commands none).
-int64_t still_steps(const data::Episode& e) {
-  return e.actions.slice(1, 0, 6).abs().sum(1).eq(0).sum().item<int64_t>();
+// Steps whose label commands motion although the gripper did not move (by less than 0.1 mm): paused steps, whose
+// label is the expert's command for the paused state.
+int64_t paused_steps(const data::Episode& e) {
+  const auto moved = (e.ee_pos.slice(0, 1) - e.ee_pos.slice(0, 0, -1)).abs().amax(1).gt(1e-4);
+  const auto commands = e.actions.slice(0, 0, -1).slice(1, 0, 3).abs().amax(1).gt(0.05);
+  return commands.logical_and(moved.logical_not()).sum().item<int64_t>();
 }
 
 // How often the grip command changes within an episode.
@@ -41,7 +44,7 @@ CollectOptions small_run(double pause_rate) {
   return o;
 }
 
-TEST(CollectPauses, LengthenEpisodesWithStillStepsThatKeepTheGrip) {
+TEST(CollectPauses, HoldTheGripperStillAndKeepTheExpertsLabels) {
   test::TempDir dir;
   collect_demonstrations("bowl_x3", dir.file("plain.hdf5"), small_run(0.0));
   collect_demonstrations("bowl_x3", dir.file("paused.hdf5"), small_run(0.05));
@@ -49,7 +52,7 @@ TEST(CollectPauses, LengthenEpisodesWithStillStepsThatKeepTheGrip) {
   const auto paused = read_all(dir.file("paused.hdf5"));
   ASSERT_EQ(plain.size(), 3u);
   ASSERT_EQ(paused.size(), 3u);
-  int64_t plain_len = 0, paused_len = 0, plain_still = 0, paused_still = 0;
+  int64_t plain_len = 0, paused_len = 0, plain_paused = 0, paused_paused = 0;
   for (size_t i = 0; i < 3; ++i) {
     // The same initial states: pauses change the rhythm, not the scene.
     EXPECT_EQ(plain[i].seed, paused[i].seed);
@@ -57,14 +60,15 @@ TEST(CollectPauses, LengthenEpisodesWithStillStepsThatKeepTheGrip) {
     EXPECT_EQ(paused[i].subgoal_progress[-1].item<int>(), 3);
     plain_len += plain[i].length();
     paused_len += paused[i].length();
-    plain_still += still_steps(plain[i]);
-    paused_still += still_steps(paused[i]);
-    // A pause keeps the grip as it was, so the gripper opens and closes as often as without pauses.
+    plain_paused += paused_steps(plain[i]);
+    paused_paused += paused_steps(paused[i]);
+    // A pause keeps the grip as it was and its label is the expert's, so the grip opens and closes as often.
     EXPECT_EQ(grip_changes(paused[i]), grip_changes(plain[i])) << "demo " << i;
   }
-  // At rate 0.05 and 1..12 steps, bowl_x3's ≈ 82 steps gain ≈ 27 on average; the still steps account for them.
+  // At rate 0.05 and 1..12 steps, bowl_x3's ≈ 82 steps gain ≈ 27 on average. The steps still in place under a
+  // moving label account for them (a paused step records the expert's command, never the zero motion it executed).
   EXPECT_GT(paused_len, plain_len + 3 * 10);
-  EXPECT_GE(paused_still - plain_still, paused_len - plain_len);
+  EXPECT_GE(paused_paused - plain_paused, (paused_len - plain_len) * 3 / 4);
 }
 
 TEST(CollectPauses, AreTheSameOnEveryRun) {

@@ -13,9 +13,12 @@
 // (kCollectionSeedBit); evaluation seeds are seed_base + i below 2^62, so the two sets are disjoint by construction.
 //
 // Pauses (pause_rate > 0) vary a demonstration's rhythm: before any expert step a pause may start, and for its
-// 1..pause_max steps the gripper holds still (zero motion, the last grip command). Every demonstration of a task
-// otherwise has the same rhythm, so elapsed time alone tells how far it has come (docs/results.md, "second look"),
-// and a memory trained on them learns the clock instead of the task's events.
+// 1..pause_max steps the gripper holds still (zero motion, the grip as last executed). A paused step's recorded
+// action is the expert's command for that state (the one executed when the pause ends), not the zero motion: the
+// pause perturbs time and the label stays the expert's, so a policy does not learn to pause (a first version that
+// recorded the zero motion made the policy pause and run out of time: docs/results.md). Replaying a paused file's
+// actions therefore does not reproduce its frames. Without pauses every demonstration of a task has the same
+// rhythm, so elapsed time alone tells how far it has come, and a memory trained on them learns the clock.
 #include <cstdint>
 #include <string>
 
