@@ -21,55 +21,45 @@ namespace {
 
 std::vector<float> to_floats(const double* v, size_t n) { return std::vector<float>(v, v + n); }
 
-// The expert with random pauses between its steps (CollectOptions::pause_rate). A paused step executes no motion
-// (the grip as last executed) but is labelled with the expert's command for that state, the one it executes when
-// the pause ends: a pause perturbs time, like DART's injected noise perturbs the state, and the label stays the
-// expert's, so a policy learns from the pauses' histories without learning to pause.
-class PausingExpert {
+// The expert at varied speeds (CollectOptions::speed_min): from the first step and again at every change of the
+// grip command (one speed from a release to the next grasp and from a grasp to the next release), the motion is
+// scaled by s ~ U[speed_min, 1]. The expert corrects from the state it reaches, so it still arrives, later; the
+// recorded action is the motion executed.
+class VariedSpeedExpert {
  public:
-  struct Step {
-    sim::Action executed, label;
-  };
+  VariedSpeedExpert(sim::Expert& expert, double speed_min, uint64_t episode_seed)
+      : expert_(expert), speed_min_(speed_min), rng_(core::derive_seed(episode_seed, "rhythm")) {}
 
-  PausingExpert(sim::Expert& expert, const CollectOptions& o, uint64_t episode_seed)
-      : expert_(expert), rate_(o.pause_rate), max_(o.pause_max), rng_(core::derive_seed(episode_seed, "pause")) {}
-
-  Step act(const sim::Env& env) {
-    if (left_ == 0) {
-      next_ = expert_.act(env);
-      if (rate_ > 0.0 && std::uniform_real_distribution<double>(0.0, 1.0)(rng_) < rate_)
-        left_ = std::uniform_int_distribution<int>(1, max_)(rng_);
-    }
-    if (left_ > 0) {
-      --left_;
-      return {sim::Action{0, 0, 0, 0, 0, 0, grip_}, next_};
-    }
-    grip_ = next_[6];
-    return {next_, next_};
+  sim::Action act(const sim::Env& env) {
+    sim::Action a = expert_.act(env);
+    if (speed_min_ >= 1.0) return a;
+    if (first_ || a[6] != grip_) speed_ = std::uniform_real_distribution<double>(speed_min_, 1.0)(rng_);
+    first_ = false;
+    grip_ = a[6];
+    for (int i = 0; i < 3; ++i) a[i] = static_cast<float>(a[i] * speed_);
+    return a;
   }
 
  private:
   sim::Expert& expert_;
-  double rate_;
-  int max_;
+  double speed_min_;
   std::mt19937_64 rng_;
-  int left_ = 0;
-  sim::Action next_{};
-  float grip_ = -1.0f;  // the fingers start open
+  bool first_ = true;
+  double speed_ = 1.0;
+  float grip_ = 0.0f;
 };
 
 // One expert episode, the observation before each action, as the dataset stores it.
-data::Episode run_expert_episode(sim::Env& env, sim::Expert& expert, const CollectOptions& o, uint64_t seed,
-                                 bool* success) {
+data::Episode run_expert_episode(sim::Env& env, sim::Expert& expert, double speed_min, uint64_t seed, bool* success) {
   const auto& spec = env.task();
   sim::Observation obs = env.reset(seed);
   data::EpisodeBuilder builder(spec.name, spec.instruction, seed, obs.height, obs.width,
                                static_cast<int64_t>(obs.joint_states.size()));
-  PausingExpert actor(expert, o, seed);
+  VariedSpeedExpert actor(expert, speed_min, seed);
   sim::StepResult r;
   do {
-    const PausingExpert::Step a = actor.act(env);
-    r = env.step(a.executed);
+    const sim::Action a = actor.act(env);
+    r = env.step(a);
     data::StepRecord s;
     s.agentview_rgb = obs.agentview_rgb.data();
     s.eye_in_hand_rgb = obs.eye_in_hand_rgb.data();
@@ -77,7 +67,7 @@ data::Episode run_expert_episode(sim::Env& env, sim::Expert& expert, const Colle
     s.ee_ori = to_floats(obs.ee_ori.data(), 3);
     s.gripper_states = to_floats(obs.gripper_states.data(), 2);
     s.joint_states = to_floats(obs.joint_states.data(), obs.joint_states.size());
-    s.action.assign(a.label.begin(), a.label.end());
+    s.action.assign(a.begin(), a.end());
     s.reward = static_cast<float>(r.reward);
     s.done = r.done;
     s.subgoal_progress = r.subgoals_done;
@@ -92,9 +82,8 @@ data::Episode run_expert_episode(sim::Env& env, sim::Expert& expert, const Colle
 
 CollectSummary collect_demonstrations(const std::string& task, const std::string& out_path, const CollectOptions& o) {
   if (o.episodes < 1) throw Error("collect: episodes must be >= 1, got " + std::to_string(o.episodes));
-  if (!(o.pause_rate >= 0.0 && o.pause_rate < 1.0))
-    throw Error(fmt::format("collect: pause rate must be in [0, 1), got {}", o.pause_rate));
-  if (o.pause_max < 1) throw Error(fmt::format("collect: pause max must be >= 1 step, got {}", o.pause_max));
+  if (!(o.speed_min > 0.0 && o.speed_min <= 1.0))
+    throw Error(fmt::format("collect: speed_min must be in (0, 1] (1 = full speed), got {}", o.speed_min));
   const auto& spec = sim::find_task(task);
   sim::EnvOptions env_opts;
   env_opts.resolution = o.resolution;
@@ -121,7 +110,7 @@ CollectSummary collect_demonstrations(const std::string& task, const std::string
         core::derive_seed(o.seed, fmt::format("collect/{}/{}", spec.name, s.attempts)) | kCollectionSeedBit;
     ++s.attempts;
     bool ok = false;
-    data::Episode ep = run_expert_episode(env, *expert, o, seed, &ok);
+    data::Episode ep = run_expert_episode(env, *expert, o.speed_min, seed, &ok);
     s.successes += ok ? 1 : 0;
     if (!ok && !o.keep_failed) {
       spdlog::debug("collect {}: expert failed on seed {} ({} steps); dropped", spec.name, seed, ep.length());

@@ -1,5 +1,5 @@
-// Demonstration collection: the expert's pauses (CollectOptions::pause_rate) vary the rhythm, hold the gripper still
-// under the expert's label, are the same on every run, and still give successful demonstrations.
+// Demonstration collection at varied speeds (CollectOptions::speed_min): slower stretches, the motion executed as the
+// label, the same on every run, still successful demonstrations.
 #include "memoryvam/collect/demonstrations.h"
 
 #include <gtest/gtest.h>
@@ -20,9 +20,9 @@ std::vector<data::Episode> read_all(const std::string& path) {
   return out;
 }
 
-// Steps whose label commands motion although the gripper did not move (by less than 0.1 mm): paused steps, whose
-// label is the expert's command for the paused state.
-int64_t paused_steps(const data::Episode& e) {
+// Steps whose recorded action commands motion although the gripper did not move (by less than 0.1 mm): actions
+// that were not what the step executed.
+int64_t unexecuted_steps(const data::Episode& e) {
   const auto moved = (e.ee_pos.slice(0, 1) - e.ee_pos.slice(0, 0, -1)).abs().amax(1).gt(1e-4);
   const auto commands = e.actions.slice(0, 0, -1).slice(1, 0, 3).abs().amax(1).gt(0.05);
   return commands.logical_and(moved.logical_not()).sum().item<int64_t>();
@@ -34,64 +34,61 @@ int64_t grip_changes(const data::Episode& e) {
   return g.slice(0, 1).ne(g.slice(0, 0, -1)).sum().item<int64_t>();
 }
 
-CollectOptions small_run(double pause_rate) {
+// Motion components commanded at full speed (|a| = 1), which the plain expert's clamp gives on long moves.
+int64_t full_speed_components(const data::Episode& e) {
+  return e.actions.slice(1, 0, 3).abs().ge(1.0f).sum().item<int64_t>();
+}
+
+CollectOptions small_run(double speed_min) {
   CollectOptions o;
   o.episodes = 3;
   o.resolution = 32;
   o.seed = 11;
-  o.pause_rate = pause_rate;
-  o.pause_max = 12;
+  o.speed_min = speed_min;
   return o;
 }
 
-TEST(CollectPauses, HoldTheGripperStillAndKeepTheExpertsLabels) {
+TEST(CollectSpeeds, SlowTheMotionAndRecordWhatWasExecuted) {
   test::TempDir dir;
-  collect_demonstrations("bowl_x3", dir.file("plain.hdf5"), small_run(0.0));
-  collect_demonstrations("bowl_x3", dir.file("paused.hdf5"), small_run(0.05));
+  collect_demonstrations("bowl_x3", dir.file("plain.hdf5"), small_run(1.0));
+  collect_demonstrations("bowl_x3", dir.file("slow.hdf5"), small_run(0.4));
   const auto plain = read_all(dir.file("plain.hdf5"));
-  const auto paused = read_all(dir.file("paused.hdf5"));
-  ASSERT_EQ(plain.size(), 3u);
-  ASSERT_EQ(paused.size(), 3u);
-  int64_t plain_len = 0, paused_len = 0, plain_paused = 0, paused_paused = 0;
+  const auto slowed = read_all(dir.file("slow.hdf5"));
+  ASSERT_EQ(slowed.size(), 3u);
+  int64_t plain_len = 0, slow_len = 0;
   for (size_t i = 0; i < 3; ++i) {
-    // The same initial states: pauses change the rhythm, not the scene.
-    EXPECT_EQ(plain[i].seed, paused[i].seed);
-    EXPECT_TRUE(paused[i].success);
-    EXPECT_EQ(paused[i].subgoal_progress[-1].item<int>(), 3);
+    EXPECT_TRUE(slowed[i].success);
+    EXPECT_EQ(slowed[i].subgoal_progress[-1].item<int>(), 3);
     plain_len += plain[i].length();
-    paused_len += paused[i].length();
-    plain_paused += paused_steps(plain[i]);
-    paused_paused += paused_steps(paused[i]);
-    // A pause keeps the grip as it was and its label is the expert's, so the grip opens and closes as often.
-    EXPECT_EQ(grip_changes(paused[i]), grip_changes(plain[i])) << "demo " << i;
+    slow_len += slowed[i].length();
+    // Every segment moves below full speed, and its label is the motion executed (never a step in place).
+    EXPECT_GT(full_speed_components(plain[i]), 0) << "demo " << i;
+    EXPECT_EQ(full_speed_components(slowed[i]), 0) << "demo " << i;
+    EXPECT_LE(unexecuted_steps(slowed[i]), unexecuted_steps(plain[i]) + 1) << "demo " << i;
+    EXPECT_EQ(grip_changes(slowed[i]), grip_changes(plain[i])) << "demo " << i;
   }
-  // At rate 0.05 and 1..12 steps, bowl_x3's ≈ 82 steps gain ≈ 27 on average. The steps still in place under a
-  // moving label account for them (a paused step records the expert's command, never the zero motion it executed).
-  EXPECT_GT(paused_len, plain_len + 3 * 10);
-  EXPECT_GE(paused_paused - plain_paused, (paused_len - plain_len) * 3 / 4);
+  // Speeds in [0.4, 1] lengthen bowl_x3's ≈ 82 steps by ≈ 20 on average (measured over 150 demonstrations).
+  EXPECT_GT(slow_len, plain_len + 3 * 8);
 }
 
-TEST(CollectPauses, AreTheSameOnEveryRun) {
+TEST(CollectRhythm, IsTheSameOnEveryRun) {
   test::TempDir dir;
-  collect_demonstrations("bowl_plate", dir.file("a.hdf5"), small_run(0.1));
-  collect_demonstrations("bowl_plate", dir.file("b.hdf5"), small_run(0.1));
+  collect_demonstrations("bowl_plate", dir.file("a.hdf5"), small_run(0.5));
+  collect_demonstrations("bowl_plate", dir.file("b.hdf5"), small_run(0.5));
   const auto a = read_all(dir.file("a.hdf5"));
   const auto b = read_all(dir.file("b.hdf5"));
   ASSERT_EQ(a.size(), b.size());
   for (size_t i = 0; i < a.size(); ++i) EXPECT_TRUE(data::episodes_equal(a[i], b[i])) << "demo " << i;
 }
 
-TEST(CollectPauses, OptionsOutOfRangeAreRefused) {
+TEST(CollectRhythm, SpeedsOutOfRangeAreRefused) {
   test::TempDir dir;
-  CollectOptions o = small_run(1.0);
-  EXPECT_NE(test::error_of([&] { collect_demonstrations("bowl_plate", dir.file("x.hdf5"), o); })
-                .find("pause rate must be in [0, 1)"),
-            std::string::npos);
-  o = small_run(0.1);
-  o.pause_max = 0;
-  EXPECT_NE(test::error_of([&] { collect_demonstrations("bowl_plate", dir.file("x.hdf5"), o); })
-                .find("pause max must be >= 1"),
-            std::string::npos);
+  for (const double speed_min : {0.0, 1.5}) {
+    EXPECT_NE(test::error_of([&] { collect_demonstrations("bowl_plate", dir.file("x.hdf5"), small_run(speed_min)); })
+                  .find("speed_min must be in (0, 1] (1 = full speed)"),
+              std::string::npos)
+        << speed_min;
+  }
   EXPECT_FALSE(std::filesystem::exists(dir.file("x.hdf5")));
 }
 

@@ -24,11 +24,9 @@ void add_collect_command(CLI::App& app) {
       ->check(positive_number());
   cmd->add_option("--compression", a->options.compression, "gzip level 0-9 for images")->capture_default_str()
       ->check(CLI::Range(0, 9));
-  cmd->add_option("--pause-rate", a->options.pause_rate,
-                  "probability that the expert pauses before a step (varies the rhythm; 0 = never)")
-      ->capture_default_str()->check(CLI::Range(0.0, 0.999));
-  cmd->add_option("--pause-max", a->options.pause_max, "a pause lasts 1..N steps")->capture_default_str()
-      ->check(positive_number());
+  cmd->add_option("--speed-min", a->options.speed_min,
+                  "each stretch between grip changes moves at a speed drawn from [speed-min, 1] (varies the rhythm)")
+      ->capture_default_str()->check(positive_number());  // above 1: refused by collect_demonstrations
   cmd->add_flag("--keep-failed", a->options.keep_failed, "also write episodes the expert failed (success = 0)");
   cmd->callback([a] {
     const auto s = collect::collect_demonstrations(a->task, a->out, a->options);

@@ -12,13 +12,10 @@
 // (attribute success = 0). Episode seeds are derived from (seed, task, attempt) with the top bit set
 // (kCollectionSeedBit); evaluation seeds are seed_base + i below 2^62, so the two sets are disjoint by construction.
 //
-// Pauses (pause_rate > 0) vary a demonstration's rhythm: before any expert step a pause may start, and for its
-// 1..pause_max steps the gripper holds still (zero motion, the grip as last executed). A paused step's recorded
-// action is the expert's command for that state (the one executed when the pause ends), not the zero motion: the
-// pause perturbs time and the label stays the expert's, so a policy does not learn to pause (a first version that
-// recorded the zero motion made the policy pause and run out of time: docs/results.md). Replaying a paused file's
-// actions therefore does not reproduce its frames. Without pauses every demonstration of a task has the same
-// rhythm, so elapsed time alone tells how far it has come, and a memory trained on them learns the clock.
+// Varied speeds (speed_min < 1) vary a demonstration's rhythm: each stretch between two changes of the grip command
+// moves at a speed drawn from [speed_min, 1]. Without them every demonstration of a task has the same rhythm, so
+// elapsed time alone tells how far it has come, and a memory trained on them learns the clock (docs/results.md,
+// "Demonstrations at varied rhythms", which also measures random pauses: they made the policy stall).
 #include <cstdint>
 #include <string>
 
@@ -33,8 +30,7 @@ struct CollectOptions {
   int resolution = 128;   ///< square camera resolution
   int compression = 4;    ///< gzip level 0-9 for the images
   bool keep_failed = false;
-  double pause_rate = 0.0;  ///< probability that a pause starts before an expert step, in [0, 1)
-  int pause_max = 20;       ///< a pause lasts 1..pause_max steps (uniform)
+  double speed_min = 1.0;  ///< each stretch between grip changes moves at a speed in [speed_min, 1]; 1 = full speed
 };
 
 struct CollectSummary {
@@ -44,8 +40,8 @@ struct CollectSummary {
 };
 
 /// Collects into `out_path` (written under a temporary name, renamed when complete), then re-reads the last
-/// episode and checks it equals what was written. Pauses are drawn from the episode's seed, so a file is the same
-/// on every run. Throws mvam::Error for an unknown task, for pause options out of range, when the expert fails
+/// episode and checks it equals what was written. Speeds are drawn from the episode's seed, so a file is the same
+/// on every run. Throws mvam::Error for an unknown task, for speed_min outside (0, 1], when the expert fails
 /// so often that 2·episodes + 10 attempts do not yield enough successes, or when the read-back check fails.
 CollectSummary collect_demonstrations(const std::string& task, const std::string& out_path, const CollectOptions& options);
 
