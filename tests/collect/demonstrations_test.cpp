@@ -39,6 +39,16 @@ int64_t full_speed_components(const data::Episode& e) {
   return e.actions.slice(1, 0, 3).abs().ge(1.0f).sum().item<int64_t>();
 }
 
+// Collects `task` twice into fresh files, with options a and then b, and reads both back.
+std::pair<std::vector<data::Episode>, std::vector<data::Episode>> collect_both(const std::string& task,
+                                                                               const CollectOptions& a,
+                                                                               const CollectOptions& b) {
+  test::TempDir dir;
+  collect_demonstrations(task, dir.file("a.hdf5"), a);
+  collect_demonstrations(task, dir.file("b.hdf5"), b);
+  return {read_all(dir.file("a.hdf5")), read_all(dir.file("b.hdf5"))};
+}
+
 CollectOptions small_run(double speed_min) {
   CollectOptions o;
   o.episodes = 3;
@@ -49,11 +59,7 @@ CollectOptions small_run(double speed_min) {
 }
 
 TEST(CollectSpeeds, SlowTheMotionAndRecordWhatWasExecuted) {
-  test::TempDir dir;
-  collect_demonstrations("bowl_x3", dir.file("plain.hdf5"), small_run(1.0));
-  collect_demonstrations("bowl_x3", dir.file("slow.hdf5"), small_run(0.4));
-  const auto plain = read_all(dir.file("plain.hdf5"));
-  const auto slowed = read_all(dir.file("slow.hdf5"));
+  const auto [plain, slowed] = collect_both("bowl_x3", small_run(1.0), small_run(0.4));
   ASSERT_EQ(slowed.size(), 3u);
   int64_t plain_len = 0, slow_len = 0;
   for (size_t i = 0; i < 3; ++i) {
@@ -61,7 +67,7 @@ TEST(CollectSpeeds, SlowTheMotionAndRecordWhatWasExecuted) {
     EXPECT_EQ(slowed[i].subgoal_progress[-1].item<int>(), 3);
     plain_len += plain[i].length();
     slow_len += slowed[i].length();
-    // Every segment moves below full speed, and its label is the motion executed (never a step in place).
+    // Every stretch moves below full speed, and its label is the motion executed (never a step in place).
     EXPECT_GT(full_speed_components(plain[i]), 0) << "demo " << i;
     EXPECT_EQ(full_speed_components(slowed[i]), 0) << "demo " << i;
     EXPECT_LE(unexecuted_steps(slowed[i]), unexecuted_steps(plain[i]) + 1) << "demo " << i;
@@ -71,17 +77,13 @@ TEST(CollectSpeeds, SlowTheMotionAndRecordWhatWasExecuted) {
   EXPECT_GT(slow_len, plain_len + 3 * 8);
 }
 
-TEST(CollectRhythm, IsTheSameOnEveryRun) {
-  test::TempDir dir;
-  collect_demonstrations("bowl_plate", dir.file("a.hdf5"), small_run(0.5));
-  collect_demonstrations("bowl_plate", dir.file("b.hdf5"), small_run(0.5));
-  const auto a = read_all(dir.file("a.hdf5"));
-  const auto b = read_all(dir.file("b.hdf5"));
+TEST(CollectSpeeds, IsTheSameOnEveryRun) {
+  const auto [a, b] = collect_both("bowl_plate", small_run(0.5), small_run(0.5));
   ASSERT_EQ(a.size(), b.size());
   for (size_t i = 0; i < a.size(); ++i) EXPECT_TRUE(data::episodes_equal(a[i], b[i])) << "demo " << i;
 }
 
-TEST(CollectRhythm, SpeedsOutOfRangeAreRefused) {
+TEST(CollectSpeeds, SpeedsOutOfRangeAreRefused) {
   test::TempDir dir;
   for (const double speed_min : {0.0, 1.5}) {
     EXPECT_NE(test::error_of([&] { collect_demonstrations("bowl_plate", dir.file("x.hdf5"), small_run(speed_min)); })
