@@ -7,6 +7,8 @@ out, as the refinement does) on the gate's inputs — pooled backbone features (
 with p >= tau, tau chosen on the held-out episodes.
 
     /usr/bin/python3 scripts/analysis/gate_rollout_probe.py runs/mm/gate_full8k/rollouts.safetensors
+
+Files that record the subgoals done per row (since 2026-12-22) also get probes of that count.
 """
 import json
 import sys
@@ -74,3 +76,23 @@ def probe(kind, l2=1e-2, iters=300):
 
 for kind in (["vis"], ["mem"], ["memfull"], ["vis", "mem", "lang"], ["vis", "memfull", "lang"]):
     probe(kind)
+
+
+# How many subgoals had counted, from the same inputs (files that record it): ridge probes of the count, rounded,
+# against elapsed time (the replan's index in its episode) alone and with the memory.
+if "subgoals" in t and (t["subgoals"] >= 0).all():
+    count = t["subgoals"].astype(np.float64)
+    replan = np.zeros(len(ep))
+    for i in range(len(eps)):
+        rows = np.where(ep == i)[0]
+        replan[rows] = np.arange(len(rows))
+    extra = {"time": np.stack([replan / 10.0, (replan / 10.0) ** 2], 1)}
+    majority = np.bincount(count[~is_val].astype(int)).argmax()
+    print(f"subgoal count: held-out rows {is_val.sum()}, majority class right on {np.mean(count[is_val] == majority):.3f}")
+    for kind in (["time"], ["vis"], ["mem"], ["memfull"], ["memfull", "time"], ["vis", "memfull", "lang"]):
+        X = np.concatenate([extra[k] if k in extra else features([k]) for k in kind], 1)
+        mu, sd = X[~is_val].mean(0), X[~is_val].std(0) + 1e-6
+        X = np.concatenate([(X - mu) / sd, np.ones((len(X), 1))], 1)
+        w = np.linalg.solve(X[~is_val].T @ X[~is_val] + 1.0 * np.eye(X.shape[1]), X[~is_val].T @ count[~is_val])
+        right = np.mean(np.clip(np.round(X[is_val] @ w), 0, count.max()) == count[is_val])
+        print(f"count probe {'+'.join(kind):18s} held-out rows with the right count {right:.3f}")

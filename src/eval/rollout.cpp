@@ -91,7 +91,7 @@ void run_batch(policy::Policy& policy, const std::string& task, const RolloutOpt
     // What the gate read at this replan and whether the task was complete in the frame it read.
     if (gate && step.replanned)
       for (int64_t b = 0; b < n; ++b)
-        if (!finished[b]) gate->add(step.gate_inputs, b, res[b].success, gate_episode[b]);
+        if (!finished[b]) gate->add(step.gate_inputs, b, res[b].success, res[b].subgoals_done, gate_episode[b]);
     for (int64_t b = 0; b < n; ++b) {
       if (finished[b]) continue;
       auto& r = res[b];

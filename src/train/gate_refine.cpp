@@ -12,7 +12,8 @@
 
 namespace mvam::train {
 
-void GateRollouts::add(const policy::GateInputs& in, int64_t b, bool is_complete, int64_t episode_index) {
+void GateRollouts::add(const policy::GateInputs& in, int64_t b, bool is_complete, int64_t subgoals_done,
+                       int64_t episode_index) {
   if (!in.vis.defined()) throw Error("gate rollouts: the policy has no Cue Gate (variant \"none\")");
   if (episode_index < 0 || episode_index >= static_cast<int64_t>(episodes.size()))
     throw Error("gate rollouts: episode " + std::to_string(episode_index) + " was not added");
@@ -22,6 +23,7 @@ void GateRollouts::add(const policy::GateInputs& in, int64_t b, bool is_complete
   memory_mask.push_back(in.memory_mask[b].clone());
   lang.push_back(in.lang[b].to(torch::kFloat).clone());
   complete.push_back(is_complete);
+  subgoals.push_back(subgoals_done);
   episode.push_back(episode_index);
 }
 
@@ -38,6 +40,7 @@ void save_gate_rollouts(const std::string& path, const GateRollouts& d) {
   f.tensors["lang"] = torch::stack(d.lang);
   std::vector<uint8_t> c(d.complete.begin(), d.complete.end());
   f.tensors["complete"] = torch::tensor(c, torch::kUInt8);
+  f.tensors["subgoals"] = torch::tensor(d.subgoals, torch::kLong);
   f.tensors["episode"] = torch::tensor(d.episode, torch::kLong);
   nlohmann::json eps = nlohmann::json::array();
   for (const auto& e : d.episodes) eps.push_back({{"task", e.task}, {"seed", e.seed}, {"success_at_end", e.success_at_end}});
@@ -58,9 +61,12 @@ GateRollouts load_gate_rollouts(const std::string& path) {
     const at::Tensor vis = f.tensors.at("vis"), mem = f.tensors.at("memory"), mask = f.tensors.at("memory_mask"),
                      lang = f.tensors.at("lang"), complete = f.tensors.at("complete"), episode = f.tensors.at("episode");
     const int64_t n = vis.size(0);
+    // Files written before the subgoal count was recorded lack it: -1 per row.
+    const at::Tensor subgoals =
+        f.tensors.count("subgoals") ? f.tensors.at("subgoals") : torch::full({n}, -1, torch::kLong);
     if (vis.dim() != 2 || mem.dim() != 3 || mask.dim() != 2 || lang.dim() != 2 || mem.size(0) != n ||
         mask.size(0) != n || mask.size(1) != mem.size(1) || lang.size(0) != n || complete.numel() != n ||
-        episode.numel() != n)
+        subgoals.numel() != n || episode.numel() != n)
       throw Error("its tensors disagree in size");
     const int64_t E = static_cast<int64_t>(d.episodes.size());
     for (int64_t i = 0; i < n; ++i) {
@@ -71,6 +77,7 @@ GateRollouts load_gate_rollouts(const std::string& path) {
       d.memory_mask.push_back(mask[i].to(torch::kBool));
       d.lang.push_back(lang[i].to(torch::kFloat));
       d.complete.push_back(complete[i].item<int64_t>() != 0);
+      d.subgoals.push_back(subgoals[i].item<int64_t>());
       d.episode.push_back(e);
     }
   } catch (const Error& e) {

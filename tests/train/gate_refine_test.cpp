@@ -28,7 +28,8 @@ void add_episode(GateRollouts& d, const std::string& task, int64_t rows, int64_t
     const bool complete = done_at >= 0 && i >= done_at;
     at::Tensor mem = 0.3 * torch::randn({kK, kMem}, gen);
     mem.select(1, 0).add_(complete ? 2.0 : -2.0);
-    d.add(inputs(torch::randn({kVis}, gen), mem), 0, complete, static_cast<int64_t>(d.episodes.size()) - 1);
+    d.add(inputs(torch::randn({kVis}, gen), mem), 0, complete, complete ? 1 : 0,
+          static_cast<int64_t>(d.episodes.size()) - 1);
   }
 }
 
@@ -97,7 +98,7 @@ TEST(RefineCueGate, RefusesDataWithoutBothClassesOrHeldOutEpisodes) {
   bad.val_fraction = 0.9;
   EXPECT_THROW(bad.validate(), mvam::Error);
   GateRollouts d;
-  EXPECT_THROW(d.add(mvam::policy::GateInputs{}, 0, false, 0), mvam::Error);  // no gate inputs (variant none)
+  EXPECT_THROW(d.add(mvam::policy::GateInputs{}, 0, false, 0, 0), mvam::Error);  // no gate inputs (variant none)
 }
 
 TEST(GateRollouts, SaveAndLoadRoundTripAndForeignFilesAreRefused) {
@@ -117,12 +118,18 @@ TEST(GateRollouts, SaveAndLoadRoundTripAndForeignFilesAreRefused) {
   EXPECT_EQ(r.episodes[1].task, "b");
   EXPECT_FALSE(r.episodes[1].success_at_end);
   EXPECT_EQ(r.complete, d.complete);
+  EXPECT_EQ(r.subgoals, d.subgoals);
   EXPECT_EQ(r.episode, d.episode);
   for (int64_t i = 0; i < d.size(); ++i) {
     EXPECT_TRUE(torch::equal(r.vis[i], d.vis[i]));
     EXPECT_TRUE(torch::equal(r.memory[i], d.memory[i]));
     EXPECT_TRUE(torch::equal(r.memory_mask[i], d.memory_mask[i]));
   }
+  // A file written before the subgoal count was recorded loads with -1 per row.
+  mvam::core::TensorFile old = mvam::core::read_safetensors(path);
+  old.tensors.erase("subgoals");
+  mvam::core::write_safetensors(path, old);
+  EXPECT_EQ(mvam::train::load_gate_rollouts(path).subgoals, std::vector<int64_t>(d.size(), -1));
   // A safetensors file of another kind, and one whose rows name a missing episode.
   mvam::core::TensorFile other;
   other.tensors["x"] = torch::zeros({2});

@@ -37,17 +37,19 @@ struct GateRollouts {
   std::string source;
   std::vector<GateEpisode> episodes;
   /// Per row: the gate's inputs (vis [d_vis], memory [K, d], memory_mask [K] bool, lang [d_lang]), whether the task
-  /// was complete when the gate read them, and the row's episode (index into `episodes`), in time order.
+  /// was complete when the gate read them, how many subgoals had counted (-1 in files written before it was
+  /// recorded), and the row's episode (index into `episodes`), in time order.
   std::vector<at::Tensor> vis, memory, memory_mask, lang;
   std::vector<bool> complete;
+  std::vector<int64_t> subgoals;
   std::vector<int64_t> episode;
 
   /// Appends row `b` of one replan's gate inputs (copied out of inference mode).
-  void add(const policy::GateInputs& inputs, int64_t b, bool is_complete, int64_t episode_index);
+  void add(const policy::GateInputs& inputs, int64_t b, bool is_complete, int64_t subgoals_done, int64_t episode_index);
   int64_t size() const { return static_cast<int64_t>(complete.size()); }
 };
 
-/// One safetensors file: the rows stacked (vis, memory, memory_mask, lang, complete, episode) and the episodes as
+/// One safetensors file: the rows stacked (vis, memory, memory_mask, lang, complete, subgoals, episode) and the episodes as
 /// JSON in the metadata, with `source`, so a refinement of the same checkpoint can be rerun without new rollouts.
 void save_gate_rollouts(const std::string& path, const GateRollouts& data);
 /// Reads a file written by save_gate_rollouts; throws mvam::Error naming the file when it is another kind of file
