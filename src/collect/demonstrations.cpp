@@ -33,8 +33,7 @@ class VariedSpeedExpert {
   sim::Action act(const sim::Env& env) {
     sim::Action a = expert_.act(env);
     if (speed_min_ >= 1.0) return a;
-    if (first_ || a[6] != grip_) speed_ = std::uniform_real_distribution<double>(speed_min_, 1.0)(rng_);
-    first_ = false;
+    if (a[6] != grip_) speed_ = std::uniform_real_distribution<double>(speed_min_, 1.0)(rng_);
     grip_ = a[6];
     for (int i = 0; i < 3; ++i) a[i] = static_cast<float>(a[i] * speed_);
     return a;
@@ -44,9 +43,8 @@ class VariedSpeedExpert {
   sim::Expert& expert_;
   double speed_min_;
   std::mt19937_64 rng_;
-  bool first_ = true;
   double speed_ = 1.0;
-  float grip_ = 0.0f;
+  float grip_ = 0.0f;  // no command yet: the first one (±1) draws the first speed
 };
 
 // One expert episode, the observation before each action, as the dataset stores it.

@@ -15,7 +15,7 @@ int64_t matmul_peak_size(const c10::Device& device) { return device.is_cuda() ? 
 
 MatmulPeak measure_matmul_rate(int64_t n, int repeats, const std::function<void()>& product,
                                const c10::Device& device) {
-  if (n < 1 || repeats < 1) throw Error("measure_matmul_peak: n and repeats must be positive");
+  if (n < 1 || repeats < 1) throw Error("measure_matmul_rate: n and repeats must be positive");
   product();  // warm-up: BLAS threads started, buffers allocated, weights packed
   synchronize(device);
   std::vector<double> seconds;
