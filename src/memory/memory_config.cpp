@@ -154,7 +154,8 @@ MemoryConfig MemoryConfig::from(const core::Config& cfg) {
       .ffn_mult(cfg.get_or<int64_t>("recap.ffn_mult", r.ffn_mult()))
       .temporal_pe(cfg.get_or<std::string>("recap.temporal_pe", r.temporal_pe()))
       .shuffle_history(cfg.get_or<bool>("recap.shuffle_history", r.shuffle_history()))
-      .standardize_input(cfg.get_or<bool>("recap.standardize_input", r.standardize_input()));
+      .standardize_input(cfg.get_or<bool>("recap.standardize_input", r.standardize_input()))
+      .change_sum(cfg.get_or<bool>("recap.change_sum", r.change_sum()));
 
   auto& c = m.recon;
   c.d_clip(h.d_clip())

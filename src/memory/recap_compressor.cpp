@@ -13,6 +13,12 @@
 
 namespace mvam::memory {
 
+namespace {
+// The change sum's scale: a demonstration of ~100 frames sums ~100 terms of order 0.1 at initialisation, which
+// this keeps near unit size.
+constexpr double kChangeSumScale = 0.25;
+}  // namespace
+
 RecapOutput RecapOutput::none(int64_t batch, int64_t num_queries, int64_t dim, const at::TensorOptions& options) {
   return {torch::zeros({batch, num_queries, dim}, options.dtype(torch::kFloat)),
           torch::zeros({batch, num_queries}, options.dtype(torch::kBool))};
@@ -81,6 +87,38 @@ void RecapCompressorImpl::reset() {
   layers = register_module("layers", torch::nn::ModuleList());
   for (int64_t l = 0; l < options.num_layers(); ++l) layers->push_back(PerceiverBlock(options));
   norm = register_module("norm", torch::nn::LayerNorm(torch::nn::LayerNormOptions({d})));
+  if (options.change_sum()) {
+    // Bias-free, so a frame equal to the one before adds exactly nothing; change_out starts at zero, so the
+    // compressor starts as the paper's and the sum enters as training finds it useful.
+    change_proj = register_module("change_proj",
+                                  torch::nn::Linear(torch::nn::LinearOptions(options.d_clip(), d).bias(false)));
+    change_out = register_module("change_out", torch::nn::Linear(torch::nn::LinearOptions(d, d).bias(false)));
+    torch::NoGradGuard no_grad;
+    change_out->weight.zero_();
+  }
+}
+
+at::Tensor RecapCompressorImpl::change_term(const at::Tensor& standardized_change) {
+  const auto& c = standardized_change;
+  if (c.dim() < 2 || c.size(-2) != options.tokens_per_frame() || c.size(-1) != options.d_clip())
+    throw Error("recap frame change: shape " + c10::str(c.sizes()) + ", expected [..., " +
+                std::to_string(options.tokens_per_frame()) + ", " + std::to_string(options.d_clip()) + "]");
+  return torch::relu(nn::linear(change_proj, standardized_change)).mean(-2);
+}
+
+at::Tensor RecapCompressorImpl::change_summary(const HistoryBatch& history) {
+  if (!options.change_sum()) throw Error("recap: change_summary needs recap.change_sum = true");
+  at::Tensor x = history.embeddings.dim() == 3 ? history.embeddings.unsqueeze(2) : history.embeddings;
+  const int64_t B = x.size(0), T = x.size(1);
+  check_shape(x, {B, T, options.tokens_per_frame(), options.d_clip()}, "recap history embeddings");
+  check_shape(history.mask, {B, T}, "recap history mask");
+  if (T < 2) return torch::zeros({B, options.dim()}, x.options());
+  // Valid entries come first in each row, in frame order: a pair counts when both of its frames are valid.
+  const at::Tensor valid = history.mask.to(torch::kBool);
+  x = standardize(x.masked_fill(valid.logical_not().view({B, T, 1, 1}), 0.0));
+  const at::Tensor pairs = valid.narrow(1, 1, T - 1).logical_and(valid.narrow(1, 0, T - 1));  // [B, T−1]
+  const at::Tensor terms = change_term(x.narrow(1, 1, T - 1) - x.narrow(1, 0, T - 1));      // [B, T−1, d]
+  return (terms * pairs.unsqueeze(2).to(terms.dtype())).sum(1) * kChangeSumScale;
 }
 
 at::Tensor RecapCompressorImpl::temporal_encoding(const at::Tensor& frame_index) {
@@ -135,10 +173,17 @@ LatentProjection RecapCompressorImpl::first_projection(int64_t batch) {
 }
 
 at::Tensor RecapCompressorImpl::resample(const std::vector<nn::KeyValue>& media_kv, const at::Tensor& media_mask,
-                                         int64_t batch, const LatentProjection* first) {
+                                         int64_t batch, const LatentProjection* first, const at::Tensor& change) {
   if (static_cast<int64_t>(media_kv.size()) != options.num_layers())
     throw Error("recap: expected media keys/values for " + std::to_string(options.num_layers()) + " layers");
+  if (options.change_sum() != change.defined() || (change.defined() && first))
+    throw Error("recap: resample takes the change summary exactly when recap.change_sum is on, and then no "
+                "precomputed first projection");
   at::Tensor x = latents.unsqueeze(0).expand({batch, options.num_queries(), options.dim()});
+  if (change.defined()) {
+    check_shape(change, {batch, options.dim()}, "recap change summary");
+    x = x + nn::linear(change_out, change).unsqueeze(1);
+  }
   for (int64_t l = 0; l < options.num_layers(); ++l) {
     auto& block = layers->at<PerceiverBlockImpl>(l);
     x = l == 0 && first ? block.forward(x, *first, media_kv[l], media_mask) : block.forward(x, media_kv[l], media_mask);
@@ -169,7 +214,7 @@ RecapOutput RecapCompressorImpl::forward(const HistoryBatch& history_in) {
   std::vector<nn::KeyValue> kv;
   for (int64_t l = 0; l < options.num_layers(); ++l) kv.push_back(layers->at<PerceiverBlockImpl>(l).media_kv(media));
   RecapOutput out;
-  out.tokens = resample(kv, token_mask, B);
+  out.tokens = resample(kv, token_mask, B, nullptr, options.change_sum() ? change_summary(history) : at::Tensor());
   out.mask = valid.any(1, /*keepdim=*/true).expand({B, options.num_queries()}).contiguous();
   return out;
 }
@@ -186,6 +231,8 @@ void StreamingRecap::reset() {
   first_.reset();
   raw_ = at::Tensor();
   slot_frame_.clear();
+  prev_ = change_ = at::Tensor();
+  overwritten_ = false;
   batch_ = tokens_ = filled_ = frames_seen_ = 0;
   next_slot_ = 1;
 }
@@ -220,6 +267,7 @@ void StreamingRecap::append(const at::Tensor& x_in) {
       throw Error("streaming recap: history.overflow = \"uniform\" cannot be streamed past t_hist; use "
                   "\"keep_first_recent\" or recompute with RecapCompressor::forward");
     slot = next_slot_;
+    overwritten_ = true;
     next_slot_ = next_slot_ + 1 == t_hist_ ? 1 : next_slot_ + 1;
   }
   const int64_t t = frames_seen_++;
@@ -233,6 +281,12 @@ void StreamingRecap::append(const at::Tensor& x_in) {
   }
   raw_.select(1, slot).copy_(x);
   slot_frame_[slot] = t;
+  // The change sum: one term per frame after the first.
+  if (o.change_sum()) {
+    const at::Tensor now = recap_->standardize(x);
+    change_ = t == 0 ? torch::zeros({B, o.dim()}, x.options()) : change_ + recap_->change_term(now - prev_);
+    prev_ = now;
+  }
 }
 
 HistoryBatch StreamingRecap::history() const {
@@ -260,10 +314,16 @@ RecapOutput StreamingRecap::memory() {
   // Every held slot is valid, so no mask is needed: attend over the filled prefix of the buffers.
   std::vector<nn::KeyValue> views;
   for (const auto& kv : kv_) views.push_back({kv.k.narrow(2, 0, filled_ * tokens_), kv.v.narrow(2, 0, filled_ * tokens_)});
-  // The first block's projection of the learned queries is the same at every step of the episode.
-  if (!first_) first_ = recap_->first_projection(batch_);
   RecapOutput out;
-  out.tokens = recap_->resample(views, at::Tensor(), batch_, &*first_);
+  if (o.change_sum()) {
+    // Past the cap the held frames skip from the first to the recent ones, so the sum is the held frames'.
+    const at::Tensor change = overwritten_ ? recap_->change_summary(history()) : change_ * kChangeSumScale;
+    out.tokens = recap_->resample(views, at::Tensor(), batch_, nullptr, change);
+  } else {
+    // The first block's projection of the learned queries is the same at every step of the episode.
+    if (!first_) first_ = recap_->first_projection(batch_);
+    out.tokens = recap_->resample(views, at::Tensor(), batch_, &*first_);
+  }
   out.mask = torch::ones({batch_, o.num_queries()}, out.tokens.options().dtype(torch::kBool));
   return out;
 }

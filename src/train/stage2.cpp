@@ -262,6 +262,11 @@ Stage2Start stage2_model(const core::Config& cfg, const std::string& stage1_chec
   if (saved_stats || (has(ws.loaded, "recap.latents") && fresh_stats))
     throw Error(stage1_checkpoint + ": its Recap Compressor was trained with recap.standardize_input = " +
                 (saved_stats ? "true" : "false") + "; set the same value for Stage 2, or retrain Stage 1");
+  // Nor may it lose its change sum, or gain one its Pathway 1 never saw.
+  const bool saved_change = has(ws.ignored, "recap.change_proj.weight");
+  if (saved_change || (has(ws.loaded, "recap.latents") && has(ws.initialised, "recap.change_proj.weight")))
+    throw Error(stage1_checkpoint + ": its Recap Compressor was trained with recap.change_sum = " +
+                (saved_change ? "true" : "false") + "; set the same value for Stage 2, or retrain Stage 1");
   return {model, fresh_stats};
 }
 

@@ -9,6 +9,7 @@
 #include "memoryvam/memory/cue_gate.h"
 #include "memoryvam/memory/recap_compressor.h"
 #include "memoryvam/memory/recon_decoder.h"
+#include "memoryvam/nn/packed_linear.h"
 #include "memory_test_util.h"
 
 namespace mvam::memory {
@@ -199,11 +200,77 @@ TEST(RecapCompressor, TrainingNoiseCountsInStandardizedUnits) {
   EXPECT_NEAR((plain->add_noise(batch, 0.1).embeddings - batch.embeddings).std().item<double>(), 0.1, 0.01);
 }
 
+// recap.change_sum: c is 0.25 · Σ over consecutive valid frames of mean_p ReLU(W (x̃_j − x̃_{j−1})), computed
+// here frame by frame; a still scene adds nothing, a repeated change adds its term once per repeat, and a fresh
+// compressor gives the paper's G (change_out starts at zero).
+TEST(RecapCompressor, ChangeSumIsTheSumOfFrameChanges) {
+  torch::manual_seed(7);
+  RecapCompressor summing(small_recap(2).change_sum(true));
+  const auto batch = random_batch(2, 6, 2, 16, {6, 3});
+  torch::NoGradGuard ng;
+  const at::Tensor c = summing->change_summary(batch);
+  ASSERT_EQ(c.sizes(), (std::vector<int64_t>{2, 32}));
+  const at::Tensor W = summing->change_proj->weight;  // [d, D_clip]
+  for (int64_t b = 0; b < 2; ++b) {
+    at::Tensor want = torch::zeros({32});
+    const int64_t n = batch.mask[b].sum().item<int64_t>();
+    for (int64_t j = 1; j < n; ++j)
+      for (int64_t p = 0; p < 2; ++p)
+        want += 0.25 / 2 * torch::relu(W.matmul(batch.embeddings[b][j][p] - batch.embeddings[b][j - 1][p]));
+    EXPECT_LT(max_diff(c[b], want), 1e-5) << "row " << b;
+  }
+  // A still scene of any length sums to zero; a change made three times sums to three times its term.
+  const at::Tensor a = torch::randn({2, 16}), d = torch::randn({2, 16});
+  const at::Tensor still = pad_histories({a.unsqueeze(0).expand({5, 2, 16})}, 5, OverflowPolicy::kKeepFirstRecent)
+                               .embeddings;
+  EXPECT_EQ(summing->change_summary({still, torch::ones({1, 5}, torch::kBool), torch::zeros({1, 5}, torch::kLong)})
+                .abs().max().item<double>(), 0.0);
+  auto rises = [&](int64_t times) {
+    std::vector<at::Tensor> frames;
+    for (int64_t i = 0; i < times; ++i) frames.insert(frames.end(), {a, a + d.abs(), a + d.abs()});
+    return summing->change_summary(pad_histories({torch::stack(frames)}, 3 * times, OverflowPolicy::kKeepFirstRecent));
+  };
+  const at::Tensor up = 0.25 * torch::relu(nn::linear(summing->change_proj, d.abs())).mean(0);
+  const at::Tensor down = 0.25 * torch::relu(nn::linear(summing->change_proj, -d.abs())).mean(0);
+  EXPECT_LT(max_diff(rises(3)[0], 3 * up + 2 * down), 1e-5);
+  // Fresh, it is the paper's compressor: the same G as one without the sum, given the same shared weights.
+  RecapCompressor plain(small_recap(2));
+  for (const auto& kv : plain->named_parameters()) kv.value().copy_(summing->named_parameters()[kv.key()]);
+  EXPECT_LT(max_diff(summing(batch).tokens, plain(batch).tokens), 1e-6);
+  // Trained, the sum reaches G; padding still never does; without change_sum there is no summary to ask for.
+  summing->change_out->weight.normal_();
+  EXPECT_GT(max_diff(summing(batch).tokens, plain(batch).tokens), 1e-3);
+  HistoryBatch garbage = batch;
+  garbage.embeddings = batch.embeddings.clone();
+  garbage.embeddings[1].narrow(0, 3, 3).fill_(1e4);
+  EXPECT_EQ(max_diff(summing(garbage).tokens, summing(batch).tokens), 0.0);
+  EXPECT_THROW(plain->change_summary(batch), Error);
+}
+
+TEST(RecapCompressor, GradientReachesTheChangeSum) {
+  torch::manual_seed(8);
+  RecapCompressor recap(small_recap().change_sum(true));
+  {
+    torch::NoGradGuard ng;
+    recap->change_out->weight.normal_(0, 0.1);  // as after a first step (it starts at zero)
+  }
+  recap(random_batch(2, 5, 1, 16, {5, 3})).tokens.square().sum().backward();
+  for (const auto& p : recap->named_parameters()) {
+    ASSERT_TRUE(p.value().grad().defined()) << p.key();
+    EXPECT_GT(p.value().grad().abs().sum().item<double>(), 0.0) << p.key();
+  }
+}
+
 // Streaming appends, compared with the batch computation on the same kept frames.
-void check_streaming(int64_t P, int64_t t_hist, int64_t steps, std::vector<int64_t> check_at) {
+void check_streaming(int64_t P, int64_t t_hist, int64_t steps, std::vector<int64_t> check_at,
+                     bool change_sum = false) {
   torch::manual_seed(10 + P);
-  RecapCompressor recap(small_recap(P));
+  RecapCompressor recap(small_recap(P).change_sum(change_sum));
   recap->eval();
+  if (change_sum) {
+    torch::NoGradGuard ng;
+    recap->change_out->weight.normal_();
+  }
   StreamingRecap stream(recap, t_hist);
   HistoryCache cache(HistoryOptions().d_clip(16).tokens_per_frame(P).t_hist(t_hist));
   const int64_t B = 2;
@@ -228,6 +295,11 @@ void check_streaming(int64_t P, int64_t t_hist, int64_t steps, std::vector<int64
 TEST(StreamingRecap, EqualsBatchAtSeveralLengths) { check_streaming(1, 64, 40, {1, 2, 7, 23, 40}); }
 TEST(StreamingRecap, EqualsBatchWithSeveralTokensPerFrame) { check_streaming(3, 64, 12, {1, 5, 12}); }
 TEST(StreamingRecap, EqualsBatchPastTheCap) { check_streaming(1, 6, 20, {5, 6, 7, 11, 12, 20}); }
+TEST(StreamingRecap, EqualsBatchWithTheChangeSum) {
+  check_streaming(1, 64, 40, {1, 2, 7, 40}, true);
+  check_streaming(3, 64, 12, {1, 5, 12}, true);
+  check_streaming(1, 6, 20, {5, 6, 7, 12, 20}, true);
+}
 
 // The streaming step projects the learned queries through the first block once per episode: the same numbers as
 // projecting them every step, and reset() picks up weights changed in between.

@@ -520,6 +520,27 @@ TEST_F(TrainStages, Stage2RefusesARecapTrainedWithTheOtherInputScaling) {
   EXPECT_THROW(run_stage2(cfg(), files_, resolve_stage1_checkpoint(s1_plain, cfg()), dir_->file("s2_std"), {}), Error);
 }
 
+TEST_F(TrainStages, Stage2KeepsTheChangeSumItsStage1TrainedWith) {
+  core::Config summing = cfg();
+  summing.set("recap.change_sum=true");
+  const std::string s1 = dir_->file("s1_change_sum");
+  run_stage1(summing, files_, ae_, s1, {});
+  try {
+    run_stage2(cfg(), files_, resolve_stage1_checkpoint(s1, cfg()), dir_->file("s2_no_change_sum"), {});
+    FAIL() << "expected an error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("recap.change_sum = true"), std::string::npos) << e.what();
+  }
+  // With the same setting Stage 2 trains the sum on: its output projection leaves zero.
+  TrainSummary s = run_stage2(summing, files_, resolve_stage1_checkpoint(s1, summing), dir_->file("s2_change_sum"), {});
+  const auto after = core::read_safetensors(s.last_checkpoint).tensors;
+  EXPECT_GT(after.at("model/recap.change_out.weight").abs().max().item<double>(), 0.0);
+  const std::string s1_plain = dir_->file("s1_no_change_sum");
+  run_stage1(cfg(), files_, ae_, s1_plain, {});
+  EXPECT_THROW(run_stage2(summing, files_, resolve_stage1_checkpoint(s1_plain, summing), dir_->file("s2_added"), {}),
+               Error);
+}
+
 // A checkpoint's metadata says which phase wrote it: the autoencoder run's checkpoint is refused as a Stage 1
 // start and as a policy, naming what it is (it used to train Stage 2 on a random backbone, "0 tensors loaded").
 TEST_F(TrainStages, WrongPhaseCheckpointsAreRefusedByTheirMetadata) {

@@ -90,6 +90,11 @@ struct RecapOptions {
   /// projection; σ_clip then counts in those units. Not in the paper: the built-in frame encoder's embeddings are
   /// one common vector plus differences far smaller than σ_clip (docs/results.md), which standardising undoes.
   TORCH_ARG(bool, standardize_input) = false;
+  /// Adds an un-normalised sum of the history's frame-to-frame changes to the learned queries before the first
+  /// block (RecapCompressor::change_summary). Not in the paper: softmax attention averages the history, so a
+  /// count of repeated events (bowl ×3) is visible to it only through the clock (docs/results.md, "A readout
+  /// that can sum"); a sum of changes counts them at any rhythm, and a still scene adds nothing to it.
+  TORCH_ARG(bool, change_sum) = false;
 
  public:
   void validate() const;

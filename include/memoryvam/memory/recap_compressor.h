@@ -5,6 +5,10 @@
 //   x̃      = (x − input_mean) / input_std   (only with recap.standardize_input)      [B, T, P, D_clip]
 //   media  = Linear(D_clip → d)(x̃) + temporal_pe(frame_index) + token_pe(p)          [B, T·P, d]
 //   G_0    = latents (K learned queries)                                              [B, K, d]
+//          + change_out(c)  with recap.change_sum, where (our addition, not in the paper)
+//     c    = 0.25 · Σ_{j ≥ 1 valid} mean_p ReLU(change_proj(x̃_j − x̃_{j−1}))                [B, d]
+//            (bias-free projections, change_out zero-initialised: a still scene adds nothing, and before
+//            training the compressor is the paper's)
 //   for each of L blocks:
 //     kv   = concat(norm_media(media), norm_latents(G))                               [B, T·P + K, d]
 //     G    = G + to_out(attention(to_q(norm_latents(G)), to_k(kv), to_v(kv)))  (bias-free projections,
@@ -20,13 +24,15 @@
 //   layers.{l}.attn.to_v.weight [H·dh, d], layers.{l}.attn.to_out.weight [d, H·dh],
 //   layers.{l}.ff.norm.{weight,bias} [d], layers.{l}.ff.fc1.{weight [m·d, d], bias [m·d]},
 //   layers.{l}.ff.fc2.{weight [d, m·d], bias [d]}, norm.{weight,bias} [d];
+//   change_proj.weight [d, D_clip], change_out.weight [d, d] (only with change_sum);
 //   buffers input_mean [D_clip], input_std [D_clip] only with standardize_input (set_input_stats; identity until
 //   then), so the statistics travel in every checkpoint with the weights.
 // (Flamingo's fused to_kv [2·H·dh, d] is to_k stacked on top of to_v.)
 //
 // Streaming (StreamingRecap): the media keys/values of a history frame depend only on that frame, so they are
 // projected once per layer when the frame arrives and cached; each step then costs the new frame's projection
-// plus L cross-attentions of K queries over the cache.
+// plus L cross-attentions of K queries over the cache. The change sum is kept as a running sum, one term per
+// appended frame.
 #include <cstdint>
 #include <optional>
 #include <vector>
@@ -106,13 +112,20 @@ class RecapCompressorImpl : public torch::nn::Cloneable<RecapCompressorImpl> {
   /// Training augmentation in the units the compressor reads: add_embedding_noise with σ·input_std per dimension
   /// under standardize_input (σ on the standardised values), plain σ otherwise.
   HistoryBatch add_noise(const HistoryBatch& history, double sigma) const;
+  /// With change_sum: the sum of the changes between consecutive valid frames of each row, c [B, d] (header
+  /// formula; history as forward() takes it, after any shuffle). Throws mvam::Error without change_sum.
+  at::Tensor change_summary(const HistoryBatch& history);
+  /// One frame-to-frame term of that sum, before the 0.25 scale: standardised change [..., P, D_clip] → [..., d].
+  at::Tensor change_term(const at::Tensor& standardized_change);
   /// Temporal encoding of frame indices [N] int64 → [N, d].
   at::Tensor temporal_encoding(const at::Tensor& frame_index);
   /// Runs the L blocks on precomputed per-layer media keys/values; media_mask [B, N] bool. Returns G [B, K, d]
   /// (after the final LayerNorm). `first`, when given, is first_projection(batch), which depends on the weights
-  /// only, so a caller that runs many steps with unchanged weights computes it once.
+  /// only, so a caller that runs many steps with unchanged weights computes it once. `change`, the
+  /// change_summary [B, d], is required with change_sum (the queries then depend on the history, so `first`
+  /// must not be given) and must be undefined without.
   at::Tensor resample(const std::vector<nn::KeyValue>& media_kv, const at::Tensor& media_mask, int64_t batch,
-                      const LatentProjection* first = nullptr);
+                      const LatentProjection* first = nullptr, const at::Tensor& change = {});
   /// The first block's projection of the learned queries, for B rows.
   LatentProjection first_projection(int64_t batch);
 
@@ -122,6 +135,7 @@ class RecapCompressorImpl : public torch::nn::Cloneable<RecapCompressorImpl> {
   at::Tensor input_mean, input_std;  ///< [D_clip] buffers (undefined without standardize_input)
   torch::nn::ModuleList layers{nullptr};
   torch::nn::LayerNorm norm{nullptr};
+  torch::nn::Linear change_proj{nullptr}, change_out{nullptr};  ///< only with change_sum
 };
 TORCH_MODULE(RecapCompressor);
 
@@ -129,7 +143,8 @@ TORCH_MODULE(RecapCompressor);
 /// G is needed. Equals RecapCompressor::forward on the same kept frames to 1e-5. Holds per-layer media
 /// keys/values in preallocated buffers of t_hist slots; past t_hist frames (overflow kKeepFirstRecent only)
 /// slot 0 keeps the first frame and the oldest other slot is overwritten. Attention ignores key order, so slot
-/// order does not matter. With shuffle_history, memory() recomputes from the stored embeddings instead.
+/// order does not matter. With shuffle_history, memory() recomputes from the stored embeddings instead; so does
+/// the change sum once the cap has overwritten a frame (the held frames then skip from the first to the recent).
 class StreamingRecap {
  public:
   /// `recap` is shared, not copied (its weights may keep training elsewhere; call reset() after changing them).
@@ -157,6 +172,9 @@ class StreamingRecap {
   std::optional<LatentProjection> first_;  // the first block's projection of the queries, once per episode
   at::Tensor raw_;                // [B, t_hist, P, D_clip]
   std::vector<int64_t> slot_frame_;  // frame index held by each slot
+  // change_sum: the previous frame standardised [B, P, D_clip] and the running sum of terms [B, d].
+  at::Tensor prev_, change_;
+  bool overwritten_ = false;
 };
 
 }  // namespace mvam::memory
