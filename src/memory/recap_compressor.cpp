@@ -231,8 +231,7 @@ void StreamingRecap::reset() {
   first_.reset();
   raw_ = at::Tensor();
   slot_frame_.clear();
-  prev_ = change_ = at::Tensor();
-  overwritten_ = false;
+  prev_ = tau_ = total_ = at::Tensor();
   batch_ = tokens_ = filled_ = frames_seen_ = 0;
   next_slot_ = 1;
 }
@@ -267,7 +266,6 @@ void StreamingRecap::append(const at::Tensor& x_in) {
       throw Error("streaming recap: history.overflow = \"uniform\" cannot be streamed past t_hist; use "
                   "\"keep_first_recent\" or recompute with RecapCompressor::forward");
     slot = next_slot_;
-    overwritten_ = true;
     next_slot_ = next_slot_ + 1 == t_hist_ ? 1 : next_slot_ + 1;
   }
   const int64_t t = frames_seen_++;
@@ -281,10 +279,18 @@ void StreamingRecap::append(const at::Tensor& x_in) {
   }
   raw_.select(1, slot).copy_(x);
   slot_frame_[slot] = t;
-  // The change sum: one term per frame after the first.
+  // The change sum: each frame after the first brings the term of its change from the frame before; a frame that
+  // leaves past the cap takes its own term with it (memory() bridges the gap it leaves).
   if (o.change_sum()) {
     const at::Tensor now = recap_->standardize(x);
-    change_ = t == 0 ? torch::zeros({B, o.dim()}, x.options()) : change_ + recap_->change_term(now - prev_);
+    if (t == 0) {
+      tau_ = torch::zeros({B, t_hist_, o.dim()}, x.options());
+      total_ = torch::zeros({B, o.dim()}, x.options());
+    } else {
+      const at::Tensor term = recap_->change_term(now - prev_);  // [B, d]
+      total_ += term - tau_.select(1, slot);
+      tau_.select(1, slot).copy_(term);
+    }
     prev_ = now;
   }
 }
@@ -316,9 +322,16 @@ RecapOutput StreamingRecap::memory() {
   for (const auto& kv : kv_) views.push_back({kv.k.narrow(2, 0, filled_ * tokens_), kv.v.narrow(2, 0, filled_ * tokens_)});
   RecapOutput out;
   if (o.change_sum()) {
-    // Past the cap the held frames skip from the first to the recent ones, so the sum is the held frames'.
-    const at::Tensor change = overwritten_ ? recap_->change_summary(history()) : change_ * kChangeSumScale;
-    out.tokens = recap_->resample(views, at::Tensor(), batch_, nullptr, change);
+    // The held frames in frame order are the first, then the recent ones from the oldest (next_slot_, 1 until the
+    // cap is passed): the oldest's own term pairs it with a frame no longer held, so it is replaced by the term of
+    // the step from the first frame to it.
+    at::Tensor change = total_;
+    if (filled_ >= 2) {
+      const at::Tensor first = recap_->standardize(raw_.select(1, 0));
+      const at::Tensor oldest = recap_->standardize(raw_.select(1, next_slot_));
+      change = total_ - tau_.select(1, next_slot_) + recap_->change_term(oldest - first);
+    }
+    out.tokens = recap_->resample(views, at::Tensor(), batch_, nullptr, change * kChangeSumScale);
   } else {
     // The first block's projection of the learned queries is the same at every step of the episode.
     if (!first_) first_ = recap_->first_projection(batch_);

@@ -1,5 +1,9 @@
 // The Recap benchmark: its FLOP model against the products the compressor actually runs (core/op_census.h), and
 // its rows.
+#include <string>
+#include <utility>
+#include <vector>
+
 #include <gtest/gtest.h>
 
 #include <torch/torch.h>
@@ -15,15 +19,18 @@ namespace mvam::memory {
 namespace {
 
 TEST(RecapBench, FlopModelEqualsTheProductsEachModeRuns) {
-  for (const char* preset : {"tiny", "small"}) {
-    const MemoryConfig mc = MemoryConfig::from(core::Config::load_preset(preset));
+  for (const auto& [preset, change_sum] : std::vector<std::pair<std::string, bool>>{
+           {"tiny", false}, {"small", false}, {"small", true}}) {
+    core::Config cfg = core::Config::load_preset(preset);
+    if (change_sum) cfg.set("recap.change_sum=true");
+    const MemoryConfig mc = MemoryConfig::from(cfg);
     const RecapOptions& o = mc.recap;
     RecapCompressor recap(o);
     recap->eval();
     c10::InferenceMode inference;
     const int64_t P = o.tokens_per_frame(), D = o.d_clip();
     for (const int64_t T : {1, 2, 7}) {
-      SCOPED_TRACE(std::string(preset) + ", T = " + std::to_string(T));
+      SCOPED_TRACE(preset + (change_sum ? " with the change sum" : "") + ", T = " + std::to_string(T));
       const at::Tensor frames = torch::randn({1, T, P, D});
       const HistoryBatch h{frames, torch::ones({1, T}, torch::kBool), torch::arange(T).unsqueeze(0)};
       EXPECT_DOUBLE_EQ(core::count_flops([&] { recap(h); }), static_cast<double>(recap_step_flops(o, T, false)));

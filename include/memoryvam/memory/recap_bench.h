@@ -14,7 +14,9 @@ namespace mvam::memory {
 /// Full: every frame's input projection and per-layer keys/values, plus the latent path.
 /// Streaming: the new frame's projection and keys/values, plus the latent path less the first block's q and own
 /// k/v projections, which depend on the learned latents only and are computed at an episode's first step
-/// (history_frames = 1) and reused after (tested against the products the compressor runs).
+/// (history_frames = 1) and reused after (tested against the products the compressor runs). With
+/// recap.change_sum: plus its terms (full: one per consecutive pair; streaming: two per step) and change_out,
+/// and streaming projects the first block's queries every step.
 int64_t recap_step_flops(const RecapOptions& options, int64_t history_frames, bool streaming);
 
 struct RecapBenchOptions {

@@ -143,8 +143,8 @@ TORCH_MODULE(RecapCompressor);
 /// G is needed. Equals RecapCompressor::forward on the same kept frames to 1e-5. Holds per-layer media
 /// keys/values in preallocated buffers of t_hist slots; past t_hist frames (overflow kKeepFirstRecent only)
 /// slot 0 keeps the first frame and the oldest other slot is overwritten. Attention ignores key order, so slot
-/// order does not matter. With shuffle_history, memory() recomputes from the stored embeddings instead; so does
-/// the change sum once the cap has overwritten a frame (the held frames then skip from the first to the recent).
+/// order does not matter. With shuffle_history, memory() recomputes from the stored embeddings instead. The change
+/// sum is kept per slot and in total, so it costs one term per append and one per memory(), past the cap too.
 class StreamingRecap {
  public:
   /// `recap` is shared, not copied (its weights may keep training elsewhere; call reset() after changing them).
@@ -172,9 +172,9 @@ class StreamingRecap {
   std::optional<LatentProjection> first_;  // the first block's projection of the queries, once per episode
   at::Tensor raw_;                // [B, t_hist, P, D_clip]
   std::vector<int64_t> slot_frame_;  // frame index held by each slot
-  // change_sum: the previous frame standardised [B, P, D_clip] and the running sum of terms [B, d].
-  at::Tensor prev_, change_;
-  bool overwritten_ = false;
+  // change_sum: the previous frame standardised [B, P, D_clip], each slot's term (its frame's change from the frame
+  // before it) [B, t_hist, d] and the sum of the held slots' terms [B, d].
+  at::Tensor prev_, tau_, total_;
 };
 
 }  // namespace mvam::memory
