@@ -35,8 +35,8 @@ int64_t recap_step_flops(const RecapOptions& o, int64_t history_frames, bool str
   const int64_t tokens = streaming ? P : history_frames * P;
   // The first block's queries come from the learned latents alone: streaming projects them (q, own k/v) once per
   // episode, at its first step. With the change sum they depend on the history, so they are projected every step.
-  const bool fixed_queries = !o.change_sum();
-  const int64_t cached = fixed_queries && streaming && history_frames > 1 ? 2 * K * d * inner + 2 * K * d * 2 * inner : 0;
+  const bool cached_queries = streaming && history_frames > 1 && !o.change_sum();
+  const int64_t cached = cached_queries ? 2 * K * d * inner + 2 * K * d * 2 * inner : 0;
   // The change sum: one term per frame change through change_proj (full: every consecutive pair; streaming: the new
   // frame's and the bridge from the first held frame to the oldest recent one), then change_out.
   int64_t change = 0;
