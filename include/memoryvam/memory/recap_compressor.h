@@ -31,8 +31,8 @@
 //
 // Streaming (StreamingRecap): the media keys/values of a history frame depend only on that frame, so they are
 // projected once per layer when the frame arrives and cached; each step then costs the new frame's projection
-// plus L cross-attentions of K queries over the cache. The change sum is kept as a running sum, one term per
-// appended frame.
+// plus L cross-attentions of K queries over the cache. The change sum is kept per slot and in total: one term per
+// appended frame and one per memory() (the step from the first held frame to the oldest recent one).
 #include <cstdint>
 #include <optional>
 #include <vector>
