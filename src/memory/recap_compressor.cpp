@@ -108,14 +108,21 @@ at::Tensor RecapCompressorImpl::change_term(const at::Tensor& standardized_chang
 
 at::Tensor RecapCompressorImpl::change_summary(const HistoryBatch& history) {
   if (!options.change_sum()) throw Error("recap: change_summary needs recap.change_sum = true");
-  at::Tensor x = history.embeddings.dim() == 3 ? history.embeddings.unsqueeze(2) : history.embeddings;
+  const at::Tensor x = history.embeddings.dim() == 3 ? history.embeddings.unsqueeze(2) : history.embeddings;
   const int64_t B = x.size(0), T = x.size(1);
   check_shape(x, {B, T, options.tokens_per_frame(), options.d_clip()}, "recap history embeddings");
   check_shape(history.mask, {B, T}, "recap history mask");
+  const at::Tensor valid = history.mask.to(torch::kBool);
+  return change_summary(standardize(x.masked_fill(valid.logical_not().view({B, T, 1, 1}), 0.0)), valid);
+}
+
+at::Tensor RecapCompressorImpl::change_summary(const at::Tensor& standardized, const at::Tensor& valid) {
+  if (!options.change_sum()) throw Error("recap: change_summary needs recap.change_sum = true");
+  const auto& x = standardized;
+  const int64_t B = x.size(0), T = x.size(1);
+  check_shape(valid, {B, T}, "recap history valid");
   if (T < 2) return torch::zeros({B, options.dim()}, x.options());
   // Valid entries come first in each row, in frame order: a pair counts when both of its frames are valid.
-  const at::Tensor valid = history.mask.to(torch::kBool);
-  x = standardize(x.masked_fill(valid.logical_not().view({B, T, 1, 1}), 0.0));
   const at::Tensor pairs = valid.narrow(1, 1, T - 1).logical_and(valid.narrow(1, 0, T - 1));  // [B, T−1]
   const at::Tensor terms = change_term(x.narrow(1, 1, T - 1) - x.narrow(1, 0, T - 1));      // [B, T−1, d]
   return (terms * pairs.unsqueeze(2).to(terms.dtype())).sum(1) * kChangeSumScale;
@@ -156,12 +163,12 @@ HistoryBatch RecapCompressorImpl::add_noise(const HistoryBatch& history, double 
   return add_embedding_noise(history, input_std * sigma);
 }
 
-at::Tensor RecapCompressorImpl::embed_media(const at::Tensor& embeddings, const at::Tensor& frame_index) {
-  const int64_t B = embeddings.size(0), T = embeddings.size(1), P = options.tokens_per_frame(), d = options.dim();
-  check_shape(embeddings, {B, T, P, options.d_clip()}, "recap history embeddings");
+at::Tensor RecapCompressorImpl::embed_media(const at::Tensor& standardized, const at::Tensor& frame_index) {
+  const int64_t B = standardized.size(0), T = standardized.size(1), P = options.tokens_per_frame(), d = options.dim();
+  check_shape(standardized, {B, T, P, options.d_clip()}, "recap history embeddings");
   check_shape(frame_index, {B, T}, "recap history frame_index");
-  // Standardise, project, then add the temporal (per frame) and visual-token (per token slot) encodings.
-  at::Tensor h = nn::linear(input_proj, standardize(embeddings));
+  // Project, then add the temporal (per frame) and visual-token (per token slot) encodings.
+  at::Tensor h = nn::linear(input_proj, standardized);
   h = h + temporal_encoding(frame_index.reshape({-1})).to(h.dtype()).view({B, T, 1, d});
   h = h + token_pe.view({1, 1, P, d});
   return h.reshape({B, T * P, d});
@@ -205,16 +212,17 @@ RecapOutput RecapCompressorImpl::forward(const HistoryBatch& history_in) {
     history = shuffle_history(history, at::detail::createCPUGenerator(0x5f3759dfULL + static_cast<uint64_t>(T)));
 
   // Media tokens; padded ones are zeroed (so even non-finite padding cannot leak) and masked out of the keys.
+  // The standardised embeddings feed both the media tokens and the change sum.
   const at::Tensor valid = history.mask.to(torch::kBool);
   const at::Tensor token_mask = valid.unsqueeze(2).expand({B, T, P}).reshape({B, T * P});
-  at::Tensor media = embed_media(history.embeddings.masked_fill(valid.logical_not().view({B, T, 1, 1}), 0.0),
-                                 history.frame_index);
+  const at::Tensor x = standardize(history.embeddings.masked_fill(valid.logical_not().view({B, T, 1, 1}), 0.0));
+  at::Tensor media = embed_media(x, history.frame_index);
   media = media.masked_fill(token_mask.logical_not().unsqueeze(2), 0.0);
 
   std::vector<nn::KeyValue> kv;
   for (int64_t l = 0; l < options.num_layers(); ++l) kv.push_back(layers->at<PerceiverBlockImpl>(l).media_kv(media));
   RecapOutput out;
-  out.tokens = resample(kv, token_mask, B, nullptr, options.change_sum() ? change_summary(history) : at::Tensor());
+  out.tokens = resample(kv, token_mask, B, nullptr, options.change_sum() ? change_summary(x, valid) : at::Tensor());
   out.mask = valid.any(1, /*keepdim=*/true).expand({B, options.num_queries()}).contiguous();
   return out;
 }
@@ -270,8 +278,9 @@ void StreamingRecap::append(const at::Tensor& x_in) {
   }
   const int64_t t = frames_seen_++;
   // Project only the new frame, once per layer.
+  const at::Tensor now = recap_->standardize(x);  // [B, P, D_clip]
   const at::Tensor index = torch::full({B, 1}, t, x.options().dtype(torch::kLong));
-  const at::Tensor media = recap_->embed_media(x.unsqueeze(1), index);  // [B, P, d]
+  const at::Tensor media = recap_->embed_media(now.unsqueeze(1), index);  // [B, P, d]
   for (int64_t l = 0; l < o.num_layers(); ++l) {
     const nn::KeyValue kv = recap_->layers->at<PerceiverBlockImpl>(l).media_kv(media);
     kv_[l].k.narrow(2, slot * P, P).copy_(kv.k);
@@ -282,7 +291,6 @@ void StreamingRecap::append(const at::Tensor& x_in) {
   // The change sum: each frame after the first brings the term of its change from the frame before; a frame that
   // leaves past the cap takes its own term with it (memory() bridges the gap it leaves).
   if (o.change_sum()) {
-    const at::Tensor now = recap_->standardize(x);
     if (t == 0) {
       tau_ = torch::zeros({B, t_hist_, o.dim()}, x.options());
       total_ = torch::zeros({B, o.dim()}, x.options());

@@ -3,7 +3,9 @@
 #include <ATen/record_function.h>
 
 #include <algorithm>
+#include <array>
 #include <filesystem>
+#include <optional>
 #include <unordered_set>
 
 #include <nlohmann/json.hpp>
@@ -229,6 +231,34 @@ std::string resolve_stage1_checkpoint(const std::string& path, const core::Confi
 
 namespace {
 
+// What a warm start contradicts about the recap, with the fix, or nothing. A recap tensor that only the checkpoint
+// has (ignored) or only the policy has (fresh) next to a loaded recap means a setting differs: it is named with
+// Stage 1's value.
+std::optional<std::string> recap_mismatch(const WarmStartReport& ws) {
+  // Each optional recap tensor, with the setting as Stage 1 had it when the checkpoint holds the tensor or lacks it.
+  static const std::vector<std::array<std::string, 3>> owners = {
+      {"recap.input_", "recap.standardize_input = true", "recap.standardize_input = false"},
+      {"recap.change_", "recap.change_sum = true", "recap.change_sum = false"},
+      {"recap.temporal_pe", "recap.temporal_pe = \"learned\"", "recap.temporal_pe = \"sinusoidal\""}};
+  auto is_recap = [](const std::string& n) { return n.rfind("recap.", 0) == 0; };
+  auto trained_with = [&](const std::string& n, bool in_checkpoint) {
+    std::string setting = "other recap settings (" + n + ")";
+    for (const auto& o : owners)
+      if (n.rfind(o[0], 0) == 0) setting = o[in_checkpoint ? 1 : 2];
+    return "was trained with " + setting + "; set the same value for Stage 2, or retrain Stage 1";
+  };
+  const bool loaded = std::any_of(ws.loaded.begin(), ws.loaded.end(), is_recap);
+  for (const auto& n : ws.ignored)
+    if (is_recap(n))
+      return loaded ? trained_with(n, true)
+                    : std::string("has memory this variant would ignore; give the Stage 1 run folder, whose memoryless "
+                                  "phase this variant starts from");
+  if (loaded)
+    for (const auto& n : ws.initialised)
+      if (is_recap(n)) return trained_with(n, false);
+  return std::nullopt;
+}
+
 // The variant's PolicyModel, warm-started from Stage 1 (its autoencoder gives the latents).
 struct Stage2Start {
   policy::PolicyModel model;
@@ -256,17 +286,9 @@ Stage2Start stage2_model(const core::Config& cfg, const std::string& stage1_chec
   if (fresh_memory_kv) model->backbone->init_memory_from_text();
   spdlog::info("stage2: warm start from {}: {} tensors loaded, {} initialised, {} ignored", stage1_checkpoint,
                ws.loaded.size(), ws.initialised.size(), ws.ignored.size());
-  // A trained recap must keep the input scaling it was trained on.
+  // A trained recap keeps the settings it was trained with: a recap tensor on one side only means a setting differs.
   const bool fresh_stats = has(ws.initialised, "recap.input_mean");
-  const bool saved_stats = has(ws.ignored, "recap.input_mean");
-  if (saved_stats || (has(ws.loaded, "recap.latents") && fresh_stats))
-    throw Error(stage1_checkpoint + ": its Recap Compressor was trained with recap.standardize_input = " +
-                (saved_stats ? "true" : "false") + "; set the same value for Stage 2, or retrain Stage 1");
-  // Nor may it lose its change sum, or gain one its Pathway 1 never saw.
-  const bool saved_change = has(ws.ignored, "recap.change_proj.weight");
-  if (saved_change || (has(ws.loaded, "recap.latents") && has(ws.initialised, "recap.change_proj.weight")))
-    throw Error(stage1_checkpoint + ": its Recap Compressor was trained with recap.change_sum = " +
-                (saved_change ? "true" : "false") + "; set the same value for Stage 2, or retrain Stage 1");
+  if (const auto mismatch = recap_mismatch(ws)) throw Error(stage1_checkpoint + ": its Recap Compressor " + *mismatch);
   return {model, fresh_stats};
 }
 

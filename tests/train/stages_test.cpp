@@ -541,6 +541,31 @@ TEST_F(TrainStages, Stage2KeepsTheChangeSumItsStage1TrainedWith) {
                Error);
 }
 
+// The same check covers every optional recap tensor: the learned temporal table too, and a memoryless variant given
+// a memory checkpoint, whose recap it would silently drop.
+TEST_F(TrainStages, Stage2RefusesARecapTrainedWithAnotherTemporalEncodingOrDroppedByItsVariant) {
+  core::Config learned = cfg();
+  learned.set("recap.temporal_pe=\"learned\"");
+  const std::string s1 = dir_->file("s1_learned_pe");
+  run_stage1(learned, files_, ae_, s1, {});
+  const std::string memory_ckpt = resolve_stage1_checkpoint(s1, learned);
+  auto message = [&](const core::Config& c, const std::string& out) {
+    try {
+      run_stage2(c, files_, memory_ckpt, dir_->file(out), {});
+    } catch (const Error& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  const std::string pe = message(cfg(), "s2_sinusoidal");
+  EXPECT_NE(pe.find("recap.temporal_pe = \"learned\"; set the same value for Stage 2"), std::string::npos) << pe;
+  core::Config none = learned;
+  none.set("run.variant=\"none\"");
+  const std::string dropped = message(none, "s2_none_from_memory");
+  EXPECT_NE(dropped.find("has memory this variant would ignore"), std::string::npos) << dropped;
+  EXPECT_FALSE(std::filesystem::exists(dir_->file("s2_sinusoidal")));
+}
+
 // A checkpoint's metadata says which phase wrote it: the autoencoder run's checkpoint is refused as a Stage 1
 // start and as a policy, naming what it is (it used to train Stage 2 on a random backbone, "0 tensors loaded").
 TEST_F(TrainStages, WrongPhaseCheckpointsAreRefusedByTheirMetadata) {

@@ -101,9 +101,9 @@ class RecapCompressorImpl : public torch::nn::Cloneable<RecapCompressorImpl> {
   /// Returns tokens [B, K, d] and mask [B, K]. With options.shuffle_history the valid entries are permuted first.
   RecapOutput forward(const HistoryBatch& history);
 
-  /// Media tokens: embeddings [B, T, P, D_clip], frame_index [B, T] → [B, T·P, d] (standardisation, projection and
-  /// both encodings).
-  at::Tensor embed_media(const at::Tensor& embeddings, const at::Tensor& frame_index);
+  /// Media tokens: standardised embeddings [B, T, P, D_clip] (from standardize()), frame_index [B, T] →
+  /// [B, T·P, d] (projection and both encodings). The caller standardises, so the change sum can share the pass.
+  at::Tensor embed_media(const at::Tensor& standardized, const at::Tensor& frame_index);
   /// embeddings [..., D_clip] → (x − input_mean) / input_std with standardize_input, else x unchanged.
   at::Tensor standardize(const at::Tensor& embeddings) const;
   /// Sets the standardisation statistics mean, std [D_clip] (std > 0). Throws mvam::Error without
@@ -115,6 +115,9 @@ class RecapCompressorImpl : public torch::nn::Cloneable<RecapCompressorImpl> {
   /// With change_sum: the sum of the changes between consecutive valid frames of each row, c [B, d] (header
   /// formula; history as forward() takes it, after any shuffle). Throws mvam::Error without change_sum.
   at::Tensor change_summary(const HistoryBatch& history);
+  /// The same sum on embeddings already masked and standardised, x [B, T, P, D_clip] with valid [B, T] bool
+  /// (valid entries first in each row, in frame order).
+  at::Tensor change_summary(const at::Tensor& standardized, const at::Tensor& valid);
   /// One frame-to-frame term of that sum, before the 0.25 scale: standardised change [..., P, D_clip] → [..., d].
   at::Tensor change_term(const at::Tensor& standardized_change);
   /// Temporal encoding of frame indices [N] int64 → [N, d].
