@@ -98,6 +98,7 @@ std::string save_step(TrainTask& task, const GroupedOptimizer& opt, const Traine
   auto all = list_checkpoints(o.run_dir);
   const int64_t keep = std::max<int64_t>(1, o.keep_checkpoints);
   for (int64_t i = 0; i + keep < static_cast<int64_t>(all.size()); ++i) {
+    if (o.keep_every > 0 && all[static_cast<size_t>(i)].first % o.keep_every == 0) continue;
     std::error_code ec;
     fs::remove(all[static_cast<size_t>(i)].second, ec);
   }

@@ -754,7 +754,7 @@ TEST_F(TrainStages, Stage2ProbeLogsTheSampledActionError) {
 // The keys both stages read outside their sections are refused by both, by name.
 TEST(TrainStageOptions, SharedMemoryLossKeysAreValidatedByBothStages) {
   for (const char* kv : {"cue_gate.lambda=-1", "history.sigma_clip=-0.5", "policy.frame_stride=0",
-                         "stage2.cache_min_draws=-1"}) {
+                         "stage2.cache_min_draws=-1", "stage2.keep_every=-1"}) {
     core::Config c = core::Config::load_preset("tiny");
     c.set(kv);
     const std::string key = std::string(kv).substr(0, std::string(kv).find('='));

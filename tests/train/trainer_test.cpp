@@ -1,4 +1,5 @@
 // Training harness: optimizer groups, frozen parameters, warm-up, checkpoint resume, warm start.
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
@@ -217,6 +218,27 @@ TEST(TrainTrainer, ResumeAfterKillReachesTheSameLossBitExactly) {
   int n = 0;
   for (auto& e : std::filesystem::directory_iterator(dir.file("checkpoints"))) n += e.path().extension() == ".safetensors";
   EXPECT_EQ(n, 2);
+}
+
+// keep_every keeps the checkpoints at its multiples beside the newest two, across a resume too.
+TEST(TrainTrainer, KeepEveryKeepsTheCheckpointsOfALearningCurve) {
+  mvam::test::TempDir dir;
+  torch::manual_seed(3);
+  TrainerOptions o;
+  o.run_dir = dir.path();
+  o.max_steps = 6;
+  o.checkpoint_every = 1;
+  o.keep_every = 3;
+  ToyTask first;
+  run_training(first, o, toy_config());
+  o.max_steps = 11;
+  ToyTask resumed;
+  run_training(resumed, o, toy_config());
+  std::vector<int64_t> steps;
+  for (const auto& e : std::filesystem::directory_iterator(dir.file("checkpoints")))
+    steps.push_back(core::read_checkpoint_info(e.path().string()).step);
+  std::sort(steps.begin(), steps.end());
+  EXPECT_EQ(steps, (std::vector<int64_t>{3, 6, 9, 10, 11}));
 }
 
 TEST(TrainTrainer, WarmStartLoadsMatchingWeightsAndKeepsNewOnesFresh) {

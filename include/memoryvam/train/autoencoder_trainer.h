@@ -23,10 +23,11 @@ struct AutoencoderTrainOptions {
   int64_t frame_every = 4;        ///< use every n-th frame of every demo
   int64_t max_demos_per_file = 0; ///< 0 = all
   int64_t checkpoint_every = 200;
+  int64_t keep_every = 0;         ///< checkpoints at multiples of this step are never deleted (0: none)
   int64_t log_every = 20;
   int64_t calibration_frames = 512;
   OptimizerOptions optimizer;     ///< train.ae_lr, ... (lr 1e-3 by default, no weight decay)
-  /// Reads train.ae_batch_size, ae_max_steps, ae_checkpoint_every, ae_log_every (train/loop_options.h),
+  /// Reads train.ae_batch_size, ae_max_steps, ae_checkpoint_every, ae_keep_every, ae_log_every (train/loop_options.h),
   /// ae_frame_every, ae_max_demos_per_file, ae_lr.
   static AutoencoderTrainOptions from(const core::Config& cfg);
 };

@@ -12,14 +12,17 @@
 
 namespace mvam::train {
 
-/// Reads <prefix>batch_size, max_steps, checkpoint_every and log_every into `o` (keys that are absent keep o's
-/// values) and validates them: batch_size, checkpoint_every, log_every >= 1, max_steps >= 0.
+/// Reads <prefix>batch_size, max_steps, checkpoint_every, keep_every and log_every into `o` (keys that are absent
+/// keep o's values) and validates them: batch_size, checkpoint_every, log_every >= 1, max_steps, keep_every >= 0.
 template <class Options>
 void read_loop_options(const core::Config& cfg, const std::string& prefix, Options& o) {
   o.batch_size = cfg.get_or<int64_t>(prefix + "batch_size", o.batch_size);
   o.max_steps = cfg.get_or<int64_t>(prefix + "max_steps", o.max_steps);
   o.checkpoint_every = cfg.get_or<int64_t>(prefix + "checkpoint_every", o.checkpoint_every);
   o.log_every = cfg.get_or<int64_t>(prefix + "log_every", o.log_every);
+  o.keep_every = cfg.get_or<int64_t>(prefix + "keep_every", o.keep_every);
+  if (o.keep_every < 0) throw Error(prefix + "keep_every must be >= 0 (0 keeps no extra checkpoints), got " +
+                                    std::to_string(o.keep_every));
   if (o.batch_size < 1) throw Error(prefix + "batch_size must be >= 1, got " + std::to_string(o.batch_size));
   if (o.max_steps < 0) throw Error(prefix + "max_steps must be >= 0, got " + std::to_string(o.max_steps));
   if (o.checkpoint_every < 1 || o.log_every < 1)
@@ -36,6 +39,7 @@ TrainerOptions trainer_options(const Options& o, const std::string& run_dir, int
   t.max_steps = max_steps;
   t.minutes = minutes;
   t.checkpoint_every = o.checkpoint_every;
+  t.keep_every = o.keep_every;
   t.log_every = o.log_every;
   t.optimizer = o.optimizer;
   t.label = label;

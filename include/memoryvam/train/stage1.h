@@ -71,6 +71,7 @@ struct Stage1Options {
   int64_t max_steps = 1000;         ///< steps of the memory phase
   int64_t memoryless_steps = 500;   ///< steps of the memoryless phase (0: skip it, train with memory from scratch)
   int64_t checkpoint_every = 100;
+  int64_t keep_every = 0;           ///< checkpoints at multiples of this step are never deleted (0: none)
   int64_t log_every = 10;
   double memory_lr_mult = 10.0;     ///< m_mem
   Stage1Trainable trainable = Stage1Trainable::kAll;  ///< stage1.trainable

@@ -32,6 +32,7 @@ struct Stage2Options {
   int64_t batch_size = 16;
   int64_t max_steps = 1000;
   int64_t checkpoint_every = 100;
+  int64_t keep_every = 0;  ///< checkpoints at multiples of this step are never deleted (0: none)
   int64_t log_every = 10;
   double lambda_eos = 0.1;   ///< cue_gate.lambda
   double sigma_clip = 0.1;   ///< history.sigma_clip

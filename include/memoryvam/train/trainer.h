@@ -77,6 +77,8 @@ struct TrainerOptions {
   int64_t log_every = 10;
   /// Checkpoints kept (older ones are deleted).
   int64_t keep_checkpoints = 2;
+  /// Checkpoints at multiples of this step are never deleted (0: none), so a learning curve can be evaluated later.
+  int64_t keep_every = 0;
   /// Resume from the newest checkpoint in run_dir/checkpoints when there is one.
   bool resume = true;
   /// Label of the progress bar.
