@@ -239,7 +239,7 @@ void StreamingRecap::reset() {
   first_.reset();
   raw_ = at::Tensor();
   slot_frame_.clear();
-  prev_ = tau_ = total_ = at::Tensor();
+  first_frame_ = prev_ = tau_ = total_ = at::Tensor();
   batch_ = tokens_ = filled_ = frames_seen_ = 0;
   next_slot_ = 1;
 }
@@ -294,6 +294,7 @@ void StreamingRecap::append(const at::Tensor& x_in) {
     if (t == 0) {
       tau_ = torch::zeros({B, t_hist_, o.dim()}, x.options());
       total_ = torch::zeros({B, o.dim()}, x.options());
+      first_frame_ = now.clone();  // held all episode: not a view of the caller's tensor
     } else {
       const at::Tensor term = recap_->change_term(now - prev_);  // [B, d]
       total_ += term - tau_.select(1, slot);
@@ -335,9 +336,8 @@ RecapOutput StreamingRecap::memory() {
     // the step from the first frame to it.
     at::Tensor change = total_;
     if (filled_ >= 2) {
-      const at::Tensor first = recap_->standardize(raw_.select(1, 0));
       const at::Tensor oldest = recap_->standardize(raw_.select(1, next_slot_));
-      change = total_ - tau_.select(1, next_slot_) + recap_->change_term(oldest - first);
+      change = total_ - tau_.select(1, next_slot_) + recap_->change_term(oldest - first_frame_);
     }
     out.tokens = recap_->resample(views, at::Tensor(), batch_, nullptr, change * kChangeSumScale);
   } else {

@@ -175,9 +175,9 @@ class StreamingRecap {
   std::optional<LatentProjection> first_;  // the first block's projection of the queries, once per episode
   at::Tensor raw_;                // [B, t_hist, P, D_clip]
   std::vector<int64_t> slot_frame_;  // frame index held by each slot
-  // change_sum: the previous frame standardised [B, P, D_clip], each slot's term (its frame's change from the frame
-  // before it) [B, t_hist, d] and the sum of the held slots' terms [B, d].
-  at::Tensor prev_, tau_, total_;
+  // change_sum: the first and the previous frame standardised [B, P, D_clip], each slot's term (its frame's change
+  // from the frame before it) [B, t_hist, d] and the sum of the held slots' terms [B, d].
+  at::Tensor first_frame_, prev_, tau_, total_;
 };
 
 }  // namespace mvam::memory
