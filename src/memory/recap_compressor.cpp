@@ -294,13 +294,15 @@ void StreamingRecap::append(const at::Tensor& x_in) {
     if (t == 0) {
       tau_ = torch::zeros({B, t_hist_, o.dim()}, x.options());
       total_ = torch::zeros({B, o.dim()}, x.options());
-      first_frame_ = now.clone();  // held all episode: not a view of the caller's tensor
+      // Copies, not views: without standardize_input `now` is the caller's tensor, which it may overwrite in place.
+      first_frame_ = now.clone();
+      prev_ = now.clone();
     } else {
       const at::Tensor term = recap_->change_term(now - prev_);  // [B, d]
       total_ += term - tau_.select(1, slot);
       tau_.select(1, slot).copy_(term);
+      prev_.copy_(now);
     }
-    prev_ = now;
   }
 }
 

@@ -262,8 +262,10 @@ TEST(RecapCompressor, GradientReachesTheChangeSum) {
 }
 
 // Streaming appends, compared with the batch computation on the same kept frames.
+// With `reuse_buffer` the caller writes every frame into one tensor it overwrites in place, as a control loop that
+// reuses its frame buffer does: the stream must keep what it needs, not views of the caller's tensor.
 void check_streaming(int64_t P, int64_t t_hist, int64_t steps, std::vector<int64_t> check_at,
-                     bool change_sum = false) {
+                     bool change_sum = false, bool reuse_buffer = false) {
   torch::manual_seed(10 + P);
   RecapCompressor recap(small_recap(P).change_sum(change_sum));
   recap->eval();
@@ -275,9 +277,11 @@ void check_streaming(int64_t P, int64_t t_hist, int64_t steps, std::vector<int64
   HistoryCache cache(HistoryOptions().d_clip(16).tokens_per_frame(P).t_hist(t_hist));
   const int64_t B = 2;
   std::vector<HistoryCache> caches(B, cache);
+  at::Tensor buffer = torch::empty({B, P, 16});
   for (int64_t t = 0; t < steps; ++t) {
     const auto x = torch::randn({B, P, 16});
-    stream.append(P == 1 ? x.squeeze(1) : x);
+    const at::Tensor given = reuse_buffer ? buffer.copy_(x) : x;
+    stream.append(P == 1 ? given.squeeze(1) : given);
     for (int64_t b = 0; b < B; ++b) caches[b].push(x[b]);
     if (std::find(check_at.begin(), check_at.end(), t + 1) == check_at.end()) continue;
     const auto s = stream.memory();
@@ -299,6 +303,10 @@ TEST(StreamingRecap, EqualsBatchWithTheChangeSum) {
   check_streaming(1, 64, 40, {1, 2, 7, 40}, true);
   check_streaming(3, 64, 12, {1, 5, 12}, true);
   check_streaming(1, 6, 20, {5, 6, 7, 12, 20}, true);
+}
+TEST(StreamingRecap, EqualsBatchWhenTheCallerReusesItsFrameBuffer) {
+  check_streaming(1, 64, 12, {1, 2, 7, 12}, true, true);
+  check_streaming(3, 6, 12, {5, 6, 7, 12}, true, true);
 }
 
 // The streaming step projects the learned queries through the first block once per episode: the same numbers as
