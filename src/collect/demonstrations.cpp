@@ -2,11 +2,11 @@
 
 #include <chrono>
 #include <filesystem>
-#include <random>
 
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include "memoryvam/collect/varied_speed_expert.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/core/progress.h"
 #include "memoryvam/core/seed.h"
@@ -20,32 +20,6 @@ namespace mvam::collect {
 namespace {
 
 std::vector<float> to_floats(const double* v, size_t n) { return std::vector<float>(v, v + n); }
-
-// The expert at varied speeds (CollectOptions::speed_min): from the first step and again at every change of the
-// grip command (one speed from a release to the next grasp and from a grasp to the next release), the motion is
-// scaled by s ~ U[speed_min, 1]. The expert corrects from the state it reaches, so it still arrives, later; the
-// recorded action is the motion executed.
-class VariedSpeedExpert {
- public:
-  VariedSpeedExpert(sim::Expert& expert, double speed_min, uint64_t episode_seed)
-      : expert_(expert), speed_min_(speed_min), rng_(core::derive_seed(episode_seed, "rhythm")) {}
-
-  sim::Action act(const sim::Env& env) {
-    sim::Action a = expert_.act(env);
-    if (speed_min_ >= 1.0) return a;
-    if (a[6] != grip_) speed_ = std::uniform_real_distribution<double>(speed_min_, 1.0)(rng_);
-    grip_ = a[6];
-    for (int i = 0; i < 3; ++i) a[i] = static_cast<float>(a[i] * speed_);
-    return a;
-  }
-
- private:
-  sim::Expert& expert_;
-  double speed_min_;
-  std::mt19937_64 rng_;
-  double speed_ = 1.0;
-  float grip_ = 0.0f;  // no command yet: the first one (±1) draws the first speed
-};
 
 // One expert episode, the observation before each action, as the dataset stores it.
 data::Episode run_expert_episode(sim::Env& env, sim::Expert& expert, double speed_min, uint64_t seed, bool* success) {

@@ -104,6 +104,7 @@ TEST(Cli, BadNumbersAreRefusedBeforeAnythingRuns) {
   // Each would once have been accepted: a wrapped-around seed, an ignored budget, a NaN threshold.
   for (const std::string args : {"collect --task bowl_plate --episodes 1 --seed -1 --out " + out + ".hdf5",
                                  "collect --task bowl_plate --episodes 1 --speed-min 0 --out " + out + ".hdf5",
+                                 "render --task bowl_plate --speed-min 1.5 --out " + out + ".hdf5",
                                  "train stage2 --data x.hdf5 --stage1 y --max-steps 0 --out " + out,
                                  "train stage2 --data x.hdf5 --stage1 y --minutes nan --out " + out,
                                  "eval-gate --checkpoint models/membench/full.safetensors --data x --thresholds nan --out " + out,

@@ -4,6 +4,7 @@
 #include <fmt/format.h>
 
 #include "commands.h"
+#include "memoryvam/collect/varied_speed_expert.h"
 #include "memoryvam/core/error.h"
 #include "memoryvam/sim/env.h"
 #include "memoryvam/sim/expert.h"
@@ -17,6 +18,7 @@ namespace {
 struct RenderArgs {
   std::string task, out, policy = "expert", camera = "both";
   uint64_t seed = 0;
+  double speed_min = 1.0;
   int resolution = 128;
   int sheet_frames = 16;
 };
@@ -34,17 +36,20 @@ void render(const RenderArgs& a) {
   if (a.policy != "expert") throw Error("--policy " + a.policy + ": only 'expert' is available here");
   if (a.camera != "agentview" && a.camera != "eye_in_hand" && a.camera != "both")
     throw Error("--camera " + a.camera + ": use agentview, eye_in_hand or both");
+  if (!(a.speed_min > 0.0 && a.speed_min <= 1.0))
+    throw Error(fmt::format("--speed-min {}: must be in (0, 1] (1 = full speed)", a.speed_min));
   sim::EnvOptions opts;
   opts.resolution = a.resolution;
   sim::Env env(a.task, opts);
-  auto expert = sim::make_expert(a.task);
+  auto plain = sim::make_expert(a.task);
+  collect::VariedSpeedExpert expert(*plain, a.speed_min, a.seed);
 
   // Run the episode, keeping every frame (reset observation first).
   std::vector<sim::Image> frames;
   frames.push_back(frame_of(env.reset(a.seed), a.camera));
   sim::StepResult r;
   do {
-    r = env.step(expert->act(env));
+    r = env.step(expert.act(env));
     frames.push_back(frame_of(r.obs, a.camera));
   } while (!r.done);
 
@@ -74,6 +79,10 @@ void add_render_command(CLI::App& app) {
   cmd->add_option("--seed", args->seed, "episode seed")->capture_default_str()->check(non_negative_number());
   cmd->add_option("--out", args->out, "output .mp4 file (the contact sheet goes to the same name with .png)")
       ->required();
+  cmd->add_option("--speed-min", args->speed_min,
+                  "the expert's speed range [speed-min, 1], as `collect --speed-min`: with a demonstration's seed, "
+                  "replays that demonstration")
+      ->capture_default_str();
   cmd->add_option("--policy", args->policy, "who acts: expert")->capture_default_str();
   cmd->add_option("--camera", args->camera, "agentview, eye_in_hand or both (side by side)")->capture_default_str();
   cmd->add_option("--resolution", args->resolution, "camera resolution (square)")->capture_default_str()
