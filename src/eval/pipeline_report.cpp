@@ -202,13 +202,30 @@ void write_success_bars(const EvalResults& r, const std::string& plots) {
   if (!bars.labels.empty()) write_bar_chart(bars, plots + "/02_success_by_setting.png");
 }
 
+// The invocation as a shell command a reader can rerun: argv[0] as "memoryvam", arguments quoted where the shell
+// would split or expand them (the --set values of a plan are the usual case).
+std::string shell_command(const std::vector<std::string>& argv) {
+  std::string out = "memoryvam";
+  for (size_t i = 1; i < argv.size(); ++i) {
+    const std::string& a = argv[i];
+    const bool plain = !a.empty() && a.find_first_not_of("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
+                                                         "0123456789_./=:,+-@%") == std::string::npos;
+    std::string q;
+    for (char c : a) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
+    out += plain ? " " + a : " '" + q + "'";
+  }
+  return out;
+}
+
 // report_meta.json: title, command, machine and the notes report.md opens with.
 void write_report_meta(const core::Config& base_cfg, const EvalContext& ctx, const std::string& report_dir) {
   const PipelinePlan& plan = ctx.plan;
   const auto sys = core::system_info();
   nlohmann::json meta;
   meta["title"] = "memoryvam " + plan.name;
-  meta["command"] = "memoryvam " + plan.name + " --preset " + base_cfg.name();
+  // The command line as given (its --set flags are the plan); a plan built without one names its preset.
+  meta["command"] = plan.lane_command.empty() ? "memoryvam " + plan.name + " --preset " + base_cfg.name()
+                                              : shell_command(plan.lane_command);
   meta["machine"] = fmt::format("{} hardware threads, libtorch {}, BLAS {}", std::thread::hardware_concurrency(),
                                 sys.torch_version, sys.blas.vendor);
   meta["notes"] = {

@@ -264,6 +264,11 @@ TEST(Cli, ReproduceRunsItsPhasesInTwoLanesAndNamesAPhaseThatFails) {
   for (const char* b : {"unet", "dit"})
     EXPECT_TRUE(fs::exists(dir + "/ok/eval/" + std::string(b) + "_none/bowl_plate.json")) << b;
   EXPECT_TRUE(fs::exists(dir + "/ok/report/report.md"));
+  // The report names the command as given, its --set flags quoted as a shell needs them.
+  std::ifstream meta_file(dir + "/ok/report/report_meta.json");
+  EXPECT_EQ(nlohmann::json::parse(meta_file).at("command"),
+            "memoryvam reproduce --preset tiny --set 'reproduce.variants=[\"none\"]' --set reproduce.recon_ablation=false"
+            " --set reproduce.shuffled_control=false --set reproduce.heldout_demos=0 --out " + dir + "/ok");
 
   // A setting only the DiT reads fails the DiT's Stage 1; the UNet's phases still finish, the DiT's later phases do
   // not start, and no report is written.
