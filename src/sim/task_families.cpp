@@ -12,6 +12,7 @@ namespace {
 constexpr double kUpright = 0.95;        // cos of the largest tilt that still counts as "standing"
 constexpr double kOnPlateRadius = 0.035; // object centre within this of the plate centre
 constexpr double kLiftedHeight = 0.04;   // a cup counts as lifted when its bottom is this high
+constexpr double kKnockedOver = 0.7;     // cos of the tilt (45°) past which a cup counts as knocked over, not lifted
 
 bool on_plate(const World& w, int obj, const Vec3& plate) {
   const Vec3 p = w.pos(obj);
@@ -256,13 +257,16 @@ class ShellGameTask : public TaskInstance {
     w.set_free_pose(toy_, {p[toy_cup_][0], p[toy_cup_][1], 0.0005});
   }
 
-  std::vector<bool> predicates(const World& w) const override {
-    return {w.pos(cups_[toy_cup_])[2] > kLiftedHeight};
-  }
+  std::vector<bool> predicates(const World& w) const override { return {lifted(w, cups_[toy_cup_])}; }
 
+  // Knocking a cup over shows what is under it, so it fails the episode whichever cup it is. (A cup on its side has
+  // its body origin, the centre of its rim, 4-9 cm up: before this rule a tipped empty cup counted as lifted, a
+  // "wrong choice", and a tipped toy cup, propped on the toy at 3.6 cm, counted as nothing.)
   std::string failure(const World& w) const override {
     for (int i = 0; i < 3; ++i)
-      if (i != toy_cup_ && w.pos(cups_[i])[2] > kLiftedHeight) return "wrong_choice";
+      if (w.upright(cups_[i]) < kKnockedOver) return "knocked_over";
+    for (int i = 0; i < 3; ++i)
+      if (i != toy_cup_ && lifted(w, cups_[i])) return "wrong_choice";
     return "";
   }
 
@@ -285,6 +289,10 @@ class ShellGameTask : public TaskInstance {
   int toy_cup() const { return toy_cup_; }
 
  private:
+  static bool lifted(const World& w, int cup) {
+    return w.pos(cup)[2] > kLiftedHeight && w.upright(cup) >= kKnockedOver;
+  }
+
   std::array<Vec3, 3> slots_{};
   std::array<int, 3> cups_{};
   int toy_ = -1, toy_cup_ = 0;

@@ -223,6 +223,31 @@ TEST(SimRules, ShellGameLiftingTheWrongCupFails) {
   EXPECT_EQ(r.end_reason, "wrong_choice");
 }
 
+// A cup knocked onto its side shows what is under it: the episode fails as knocked_over, whether it is the toy's cup
+// or another (a tipped empty cup once counted as a lifted one, and a tipped toy cup as nothing).
+TEST(SimRules, ShellGameKnockingACupOverFails) {
+  for (const bool toy_cup : {true, false}) {
+    Env env("shell_game", no_render());
+    env.reset(1000000);
+    while (env.scripted_phase()) env.step({0, 0, 0, 0, 0, 0, -1});
+    const auto toy = env.body_pos("toy");
+    int pick = 0;
+    for (int i = 0; i < 3; ++i) {
+      const auto c = env.body_pos("cup" + std::to_string(i));
+      if ((std::hypot(c[0] - toy[0], c[1] - toy[1]) < 0.02) == toy_cup) pick = i;
+    }
+    // Open fingers come down beside the cup and sweep through it at mid height along the fingers' axis, 1 cm a step.
+    const auto c = env.body_pos("cup" + std::to_string(pick));
+    drive(env, {c[0], c[1] + 0.09, 0.15}, -1, 12);
+    StepResult r = drive(env, {c[0], c[1] + 0.09, 0.05}, -1, 10);
+    for (int k = 1; k <= 15 && !r.done; ++k) r = drive(env, {c[0], c[1] + 0.09 - 0.01 * k, 0.05}, -1, 1);
+    if (!r.done) r = drive(env, {c[0], c[1] - 0.06, 0.05}, -1, 10);  // the cup settles
+    EXPECT_TRUE(r.done) << "toy cup " << toy_cup;
+    EXPECT_FALSE(r.success) << "toy cup " << toy_cup;
+    EXPECT_EQ(r.end_reason, "knocked_over") << "toy cup " << toy_cup;
+  }
+}
+
 }  // namespace
 }  // namespace mvam::sim
 
