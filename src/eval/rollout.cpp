@@ -115,6 +115,7 @@ void run_batch(policy::Policy& policy, const std::string& task, const RolloutOpt
       if (frames) kept[b].push_back(to_policy_observation(s.obs).agentview_rgb);
       if (s.done) {
         r.end_reason = metrics::env_end_reason(s.end_reason);
+        r.env_reason = s.end_reason;
         finished[b] = true;
         chunker.end(b);
       } else if (step.reason[b] == policy::StopReason::kMaxSteps) {

@@ -27,6 +27,7 @@ ordered_json to_j(const metrics::EpisodeResult& e) {
   j["subgoals_total"] = e.subgoals_total;
   j["steps"] = e.steps;
   j["end_reason"] = to_string(e.end_reason);
+  j["env_reason"] = e.env_reason;
   j["completion_step"] = e.completion_step;
   j["gate_trace"] = e.gate_trace;
   return j;
@@ -44,6 +45,7 @@ metrics::EpisodeResult from_j(const nlohmann::json& j, const std::string& where)
     e.subgoals_total = j.at("subgoals_total").get<int64_t>();
     e.steps = j.at("steps").get<int64_t>();
     e.end_reason = metrics::parse_end_reason(j.at("end_reason").get<std::string>());
+    e.env_reason = j.value("env_reason", std::string());  // absent in files written before it existed
     e.completion_step = j.value("completion_step", int64_t{-1});
     if (j.contains("gate_trace")) e.gate_trace = j.at("gate_trace").get<std::vector<double>>();
     e.validate();
@@ -57,7 +59,7 @@ metrics::EpisodeResult from_j(const nlohmann::json& j, const std::string& where)
 
 const std::vector<std::string> kCsvColumns{"task",         "seed",  "variant",    "backbone",        "success",
                                            "subgoals_done", "subgoals_total", "tiered_success", "steps",
-                                           "end_reason",    "completion_step", "gate_trace"};
+                                           "end_reason",    "env_reason",     "completion_step", "gate_trace"};
 
 std::string fmt_double(double v) {
   char buf[32];
@@ -119,7 +121,7 @@ void write_episodes_csv(const std::string& path, const std::vector<metrics::Epis
     out << csv_escape(e.task) << ',' << e.seed << ',' << csv_escape(e.variant) << ',' << csv_escape(e.backbone)
         << ',' << (e.success ? 1 : 0) << ',' << e.subgoals_done << ',' << e.subgoals_total << ','
         << fmt_double(e.tiered_success()) << ',' << e.steps << ',' << to_string(e.end_reason) << ','
-        << e.completion_step << ',' << trace << '\n';
+        << csv_escape(e.env_reason) << ',' << e.completion_step << ',' << trace << '\n';
   }
   core::write_file_atomic(path, out.str());
 }
@@ -175,8 +177,9 @@ std::vector<metrics::EpisodeResult> read_episodes(const std::string& path) {
       } catch (const Error& ex) {
         throw Error(where + ": " + ex.what());
       }
-      e.completion_step = to_i64(f[10], where);
-      std::istringstream ts(f[11]);
+      e.env_reason = f[10];
+      e.completion_step = to_i64(f[11], where);
+      std::istringstream ts(f[12]);
       std::string tok;
       while (ts >> tok) {
         try {

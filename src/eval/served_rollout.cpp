@@ -82,6 +82,7 @@ metrics::EpisodeResult run_episode(serve::PolicyClient& client, sim::Env& env, u
     if (r.completion_step < 0 && s.subgoals_done == s.subgoals_total) r.completion_step = env.t();
     if (s.done) {
       r.end_reason = metrics::env_end_reason(s.end_reason);
+      r.env_reason = s.end_reason;
       break;
     }
     if (t + 1 >= horizon) {

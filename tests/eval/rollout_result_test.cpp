@@ -31,7 +31,11 @@ std::vector<metrics::EpisodeResult> sample_episodes() {
   b.end_reason = metrics::EndReason::kTMax;
   b.gate_trace.clear();
   b.completion_step = -1;
-  return {a, b};
+  metrics::EpisodeResult c = b;
+  c.task = "shell_game";
+  c.end_reason = metrics::EndReason::kEnvDone;
+  c.env_reason = "knocked_over";  // the environment's own word, kept beside the folded reason
+  return {a, b, c};
 }
 
 void expect_same(const std::vector<metrics::EpisodeResult>& x, const std::vector<metrics::EpisodeResult>& y) {
@@ -46,6 +50,7 @@ void expect_same(const std::vector<metrics::EpisodeResult>& x, const std::vector
     EXPECT_EQ(x[i].subgoals_total, y[i].subgoals_total);
     EXPECT_EQ(x[i].steps, y[i].steps);
     EXPECT_EQ(x[i].end_reason, y[i].end_reason);
+    EXPECT_EQ(x[i].env_reason, y[i].env_reason);
     EXPECT_EQ(x[i].completion_step, y[i].completion_step);
     EXPECT_EQ(x[i].gate_trace, y[i].gate_trace);
   }
@@ -68,6 +73,16 @@ TEST(RolloutResult, JsonJsonlAndCsvRoundTrip) {
   expect_same(read_episodes(dir.file("e.jsonl")), eps);
   write_episodes_csv(dir.file("e.csv"), eps);
   expect_same(read_episodes(dir.file("e.csv")), eps);
+  // A record written before env_reason existed reads with it empty.
+  std::string old = episode_to_json(eps[2]);
+  const std::string field = "\"env_reason\":\"knocked_over\",";
+  ASSERT_NE(old.find(field), std::string::npos) << old;
+  old.erase(old.find(field), field.size());
+  {
+    std::ofstream f(dir.file("old.jsonl"));
+    f << old << "\n";
+  }
+  EXPECT_EQ(read_episodes(dir.file("old.jsonl")).at(0).env_reason, "");
 }
 
 TEST(RolloutResult, RejectsBadRecords) {

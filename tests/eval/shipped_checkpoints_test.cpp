@@ -59,6 +59,12 @@ void expect_same_episodes_without_ended_rows(const std::vector<std::string>& ove
   for (size_t i = 0; i < ref.size(); ++i) {
     SCOPED_TRACE("episode " + std::to_string(i));
     EXPECT_NO_THROW(fast[i].validate());
+    // The environment's own word is kept exactly when the environment ended the episode.
+    for (const auto* e : {&fast[i], &ref[i]}) {
+      const bool by_env = e->end_reason == mvam::metrics::EndReason::kEnvDone ||
+                          e->end_reason == mvam::metrics::EndReason::kOvershoot;
+      EXPECT_EQ(!e->env_reason.empty(), by_env) << to_string(e->end_reason) << " / '" << e->env_reason << "'";
+    }
     const size_t both = std::min(fast[i].gate_trace.size(), ref[i].gate_trace.size());
     EXPECT_GT(both, 0u);
     for (size_t t = 0; t < both; ++t) EXPECT_NEAR(fast[i].gate_trace[t], ref[i].gate_trace[t], 1e-3) << "step " << t;

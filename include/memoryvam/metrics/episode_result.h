@@ -55,6 +55,10 @@ struct EpisodeResult {
   /// Control steps executed.
   int64_t steps = 0;
   EndReason end_reason = EndReason::kTMax;
+  /// The environment's own word when it ended the episode (sim::StepResult::end_reason: "success", "overshoot",
+  /// "wrong_choice", "knocked_over", ...), which end_reason folds into kEnvDone / kOvershoot; empty when the Cue
+  /// Gate or t_max ended it.
+  std::string env_reason;
   /// Cue Gate probability q per control step while the episode ran, at most steps + 1 values (may be empty when
   /// the variant has no gate).
   std::vector<double> gate_trace;
