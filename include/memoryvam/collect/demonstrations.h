@@ -13,9 +13,10 @@
 // (kCollectionSeedBit); evaluation seeds are seed_base + i below 2^62, so the two sets are disjoint by construction.
 //
 // Varied speeds (speed_min < 1) vary a demonstration's rhythm: each stretch between two changes of the grip command
-// moves at a speed drawn from [speed_min, 1] (collect/varied_speed_expert.h). Without them every demonstration of a task has the same rhythm, so
-// elapsed time alone tells how far it has come, and a memory trained on them learns the clock (docs/results.md,
-// "Demonstrations at varied rhythms", which also measures random pauses: they made the policy stall).
+// moves at a speed drawn from [speed_min, 1] (collect/varied_speed_expert.h). Without them every demonstration of a
+// task has the same rhythm, so elapsed time alone tells how far it has come, and a memory trained on them learns the
+// clock (docs/results.md, "Demonstrations at varied rhythms", which also measures random pauses: they made the policy
+// stall).
 #include <cstdint>
 #include <string>
 
