@@ -1,5 +1,6 @@
 #include "memoryvam/eval/rollout_result.h"
 
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -154,12 +155,19 @@ std::vector<metrics::EpisodeResult> read_episodes(const std::string& path) {
   if (ext == ".csv") {
     if (!std::getline(in, line)) throw Error(path + ": empty CSV, expected a header row");
     ++line_no;
-    if (parse_csv_line(line) != kCsvColumns) throw Error(path + ": CSV header does not match the episode columns");
+    // Files written before env_reason existed have every column but that one; they read with it empty.
+    std::vector<std::string> before_env_reason = kCsvColumns;
+    before_env_reason.erase(std::find(before_env_reason.begin(), before_env_reason.end(), "env_reason"));
+    const auto header = parse_csv_line(line);
+    const bool without_env_reason = header == before_env_reason;
+    if (header != kCsvColumns && !without_env_reason)
+      throw Error(path + ": CSV header does not match the episode columns");
     while (std::getline(in, line)) {
       ++line_no;
       if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
       const std::string where = path + " line " + std::to_string(line_no);
-      const auto f = parse_csv_line(line);
+      auto f = parse_csv_line(line);
+      if (without_env_reason && f.size() == before_env_reason.size()) f.insert(f.begin() + 10, "");
       if (f.size() != kCsvColumns.size())
         throw Error(where + ": " + std::to_string(f.size()) + " fields, expected " +
                     std::to_string(kCsvColumns.size()));

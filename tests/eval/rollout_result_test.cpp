@@ -83,6 +83,24 @@ TEST(RolloutResult, JsonJsonlAndCsvRoundTrip) {
     f << old << "\n";
   }
   EXPECT_EQ(read_episodes(dir.file("old.jsonl")).at(0).env_reason, "");
+  // So does a CSV file without its column.
+  {
+    std::ifstream in(dir.file("e.csv"));
+    std::ofstream out(dir.file("old.csv"));
+    std::string row;
+    while (std::getline(in, row)) {
+      size_t at = 0;  // the start of field 10 (no earlier field of these rows holds a quoted comma)
+      for (int commas = 0; commas < 10; ++at)
+        if (row[at] == ',') ++commas;
+      if (row.rfind("shell, game", 1) == 1) continue;  // the quoted-comma row
+      out << row.substr(0, at) << row.substr(row.find(',', at) + 1) << "\n";
+    }
+  }
+  const auto old_csv = read_episodes(dir.file("old.csv"));
+  ASSERT_EQ(old_csv.size(), 2u);
+  EXPECT_EQ(old_csv[1].task, "shell_game");
+  EXPECT_EQ(old_csv[1].env_reason, "");
+  EXPECT_EQ(old_csv[1].completion_step, eps[2].completion_step);
 }
 
 TEST(RolloutResult, RejectsBadRecords) {
