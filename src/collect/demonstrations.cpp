@@ -54,8 +54,7 @@ data::Episode run_expert_episode(sim::Env& env, sim::Expert& expert, double spee
 
 CollectSummary collect_demonstrations(const std::string& task, const std::string& out_path, const CollectOptions& o) {
   if (o.episodes < 1) throw Error("collect: episodes must be >= 1, got " + std::to_string(o.episodes));
-  if (!(o.speed_min > 0.0 && o.speed_min <= 1.0))
-    throw Error(fmt::format("collect: speed_min must be in (0, 1] (1 = full speed), got {}", o.speed_min));
+  VariedSpeedExpert::validate(o.speed_min);  // before the file is opened
   const auto& spec = sim::find_task(task);
   sim::EnvOptions env_opts;
   env_opts.resolution = o.resolution;

@@ -9,6 +9,10 @@ namespace mvam::collect {
 
 VariedSpeedExpert::VariedSpeedExpert(sim::Expert& expert, double speed_min, uint64_t episode_seed)
     : expert_(expert), speed_min_(speed_min), rng_(core::derive_seed(episode_seed, "rhythm")) {
+  validate(speed_min);
+}
+
+void VariedSpeedExpert::validate(double speed_min) {
   if (!(speed_min > 0.0 && speed_min <= 1.0))
     throw Error(fmt::format("speed_min must be in (0, 1] (1 = full speed), got {}", speed_min));
 }

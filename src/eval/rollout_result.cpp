@@ -156,8 +156,9 @@ std::vector<metrics::EpisodeResult> read_episodes(const std::string& path) {
     if (!std::getline(in, line)) throw Error(path + ": empty CSV, expected a header row");
     ++line_no;
     // Files written before env_reason existed have every column but that one; they read with it empty.
+    const auto env_column = std::find(kCsvColumns.begin(), kCsvColumns.end(), "env_reason") - kCsvColumns.begin();
     std::vector<std::string> before_env_reason = kCsvColumns;
-    before_env_reason.erase(std::find(before_env_reason.begin(), before_env_reason.end(), "env_reason"));
+    before_env_reason.erase(before_env_reason.begin() + env_column);
     const auto header = parse_csv_line(line);
     const bool without_env_reason = header == before_env_reason;
     if (header != kCsvColumns && !without_env_reason)
@@ -167,7 +168,7 @@ std::vector<metrics::EpisodeResult> read_episodes(const std::string& path) {
       if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
       const std::string where = path + " line " + std::to_string(line_no);
       auto f = parse_csv_line(line);
-      if (without_env_reason && f.size() == before_env_reason.size()) f.insert(f.begin() + 10, "");
+      if (without_env_reason && f.size() == before_env_reason.size()) f.insert(f.begin() + env_column, "");
       if (f.size() != kCsvColumns.size())
         throw Error(where + ": " + std::to_string(f.size()) + " fields, expected " +
                     std::to_string(kCsvColumns.size()));
@@ -185,7 +186,7 @@ std::vector<metrics::EpisodeResult> read_episodes(const std::string& path) {
       } catch (const Error& ex) {
         throw Error(where + ": " + ex.what());
       }
-      e.env_reason = f[10];
+      e.env_reason = f[env_column];
       e.completion_step = to_i64(f[11], where);
       std::istringstream ts(f[12]);
       std::string tok;

@@ -84,23 +84,14 @@ TEST(RolloutResult, JsonJsonlAndCsvRoundTrip) {
   }
   EXPECT_EQ(read_episodes(dir.file("old.jsonl")).at(0).env_reason, "");
   // So does a CSV file without its column.
-  {
-    std::ifstream in(dir.file("e.csv"));
-    std::ofstream out(dir.file("old.csv"));
-    std::string row;
-    while (std::getline(in, row)) {
-      size_t at = 0;  // the start of field 10 (no earlier field of these rows holds a quoted comma)
-      for (int commas = 0; commas < 10; ++at)
-        if (row[at] == ',') ++commas;
-      if (row.rfind("shell, game", 1) == 1) continue;  // the quoted-comma row
-      out << row.substr(0, at) << row.substr(row.find(',', at) + 1) << "\n";
-    }
-  }
+  std::ofstream(dir.file("old.csv"))
+      << "task,seed,variant,backbone,success,subgoals_done,subgoals_total,tiered_success,steps,end_reason,"
+         "completion_step,gate_trace\nshell_game,7,full,dit,0,0,1,0,40,env_done,-1,0.5 0.25\n";
   const auto old_csv = read_episodes(dir.file("old.csv"));
-  ASSERT_EQ(old_csv.size(), 2u);
-  EXPECT_EQ(old_csv[1].task, "shell_game");
-  EXPECT_EQ(old_csv[1].env_reason, "");
-  EXPECT_EQ(old_csv[1].completion_step, eps[2].completion_step);
+  ASSERT_EQ(old_csv.size(), 1u);
+  EXPECT_EQ(old_csv[0].env_reason, "");
+  EXPECT_EQ(old_csv[0].completion_step, -1);
+  EXPECT_EQ(old_csv[0].gate_trace, (std::vector<double>{0.5, 0.25}));
 }
 
 TEST(RolloutResult, RejectsBadRecords) {

@@ -19,6 +19,8 @@ class VariedSpeedExpert : public sim::Expert {
  public:
   /// `expert` must outlive this object. Throws mvam::Error for speed_min outside (0, 1] (1 = the expert as it is).
   VariedSpeedExpert(sim::Expert& expert, double speed_min, uint64_t episode_seed);
+  /// Throws mvam::Error unless speed_min is in (0, 1]: for callers that check before they write anything.
+  static void validate(double speed_min);
   sim::Action act(const sim::Env& env) override;
 
  private:
