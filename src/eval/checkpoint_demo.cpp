@@ -9,6 +9,7 @@
 
 #include "memoryvam/core/atomic_file.h"
 #include "memoryvam/core/error.h"
+#include "memoryvam/eval/choice_table.h"
 #include "memoryvam/eval/plot.h"
 #include "memoryvam/eval/rollout.h"
 #include "memoryvam/eval/rollout_result.h"
@@ -151,6 +152,11 @@ CheckpointDemoResult run_checkpoint_demo(const CheckpointDemoPlan& plan) {
                                       plan.episodes, plan.seed_base, plan.seed_base + plan.episodes - 1));
   write_table(success, plan.out_dir, "success");
   std::string summary = to_markdown(success);
+  // Which cup the shell-game episodes chose, against the chance of each setting's leaning.
+  if (const Table choices = choice_table(all); !choices.rows.empty()) {
+    write_table(choices, plan.out_dir, "choices");
+    summary += "\n" + to_markdown(choices);
+  }
   // The base skill: the environment stops each episode when its last subgoal counts.
   if (!plan.base_task.empty()) {
     std::vector<metrics::EpisodeResult> base;

@@ -17,6 +17,7 @@
 #include "memoryvam/eval/report.h"
 #include "memoryvam/eval/rollout_result.h"
 #include "memoryvam/eval/stop_ratio_table.h"
+#include "memoryvam/eval/choice_table.h"
 #include "memoryvam/eval/success_table.h"
 #include "memoryvam/sim/task.h"
 
@@ -256,6 +257,7 @@ ReportOutput write_pipeline_report(const core::Config& base_cfg, const core::Con
   // Tables: success over everything, then per backbone timing, stop ratio, the shuffled control and gate replay.
   const auto summaries = summarize(results.all);
   const Table main_table = write_success_tables(summaries, ctx.plan, cfg, tables);
+  if (const Table choices = choice_table(results.all); !choices.rows.empty()) write_table(choices, tables, "13_choices");
   for (const auto& b : ctx.plan.backbones) {
     write_timing_table(results, ctx, b, tables);
     write_stop_table(results, ctx, settings, b, tables);

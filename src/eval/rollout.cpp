@@ -132,6 +132,8 @@ void run_batch(policy::Policy& policy, const std::string& task, const RolloutOpt
     const int64_t decisions = res[b].steps + (res[b].end_reason == metrics::EndReason::kGate ? 1 : 0);
     res[b].gate_trace.assign(trace.begin(),
                              trace.begin() + std::min<int64_t>(static_cast<int64_t>(trace.size()), decisions));
+    // A finished episode's env is never stepped again, so its facts are those of the step that ended it.
+    res[b].task_facts = envs[b].task_facts();
     if (videos[b]) videos[b]->close();
     if (frames) frames->push_back(torch::stack(kept[b]));
     if (gate) gate->episodes[gate_episode[b]].success_at_end = res[b].success;

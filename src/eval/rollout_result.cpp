@@ -31,6 +31,7 @@ ordered_json to_j(const metrics::EpisodeResult& e) {
   j["env_reason"] = e.env_reason;
   j["completion_step"] = e.completion_step;
   j["gate_trace"] = e.gate_trace;
+  if (!e.task_facts.empty()) j["task_facts"] = e.task_facts;
   return j;
 }
 
@@ -49,6 +50,7 @@ metrics::EpisodeResult from_j(const nlohmann::json& j, const std::string& where)
     e.env_reason = j.value("env_reason", std::string());  // absent in files written before it existed
     e.completion_step = j.value("completion_step", int64_t{-1});
     if (j.contains("gate_trace")) e.gate_trace = j.at("gate_trace").get<std::vector<double>>();
+    if (j.contains("task_facts")) e.task_facts = j.at("task_facts").get<std::map<std::string, int64_t>>();
     e.validate();
     return e;
   } catch (const nlohmann::json::exception& ex) {

@@ -90,6 +90,7 @@ metrics::EpisodeResult run_episode(serve::PolicyClient& client, sim::Env& env, u
       break;
     }
   }
+  r.task_facts = env.task_facts();
   return r;
 }
 

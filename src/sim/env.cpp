@@ -273,6 +273,7 @@ struct Env::Impl {
     // Rules run only once the robot is in control.
     if (t > task->scripted_steps()) {
       rule->update(task->predicates(world));
+      task->track(world);
       const std::string why = task->failure(world);
       if (!why.empty()) rule->fail(why);
     }
@@ -334,6 +335,7 @@ uint64_t Env::episode_id() const { return impl_->episode; }
 bool Env::done() const { return impl_->done; }
 int Env::subgoals_done() const { return impl_->rule ? impl_->rule->satisfied() : 0; }
 bool Env::scripted_phase() const { return impl_->t < impl_->task->scripted_steps(); }
+TaskFacts Env::task_facts() const { return impl_->has_reset ? impl_->task->facts(impl_->world) : TaskFacts{}; }
 const mjModel_* Env::model() const { return impl_->model.get(); }
 const mjData_* Env::data() const { return impl_->data.get(); }
 const TaskInstance& Env::instance() const { return *impl_->task; }

@@ -201,6 +201,7 @@ class ShellGameTask : public TaskInstance {
     const double x = 0.0 + 0.02 * u(rng);
     for (int i = 0; i < 3; ++i) slots_[i] = {x + 0.01 * u(rng), (i - 1) * 0.15 + 0.01 * u(rng), 0.0};
     toy_cup_ = cup(rng);
+    chosen_cup_ = -1;
     swaps_.clear();
     const int n = count(rng);
     for (int k = 0; k < n; ++k) {
@@ -286,7 +287,26 @@ class ShellGameTask : public TaskInstance {
     });
   }
 
-  int toy_cup() const { return toy_cup_; }
+  // The episode's choice is the first cup lifted or knocked over once the robot is in control (the reveal's raised
+  // cups are not a choice); a lift that is undone again, an overshoot, still chose that cup.
+  void track(const World& w) override {
+    for (int i = 0; i < 3 && chosen_cup_ < 0; ++i)
+      if (lifted(w, cups_[i]) || w.upright(cups_[i]) < kKnockedOver) chosen_cup_ = i;
+  }
+
+  // Slots count 0 = left ... 2 = right in the agent view (slot i at y = (i - 1) * 15 cm).
+  TaskFacts facts(const World& w) const override {
+    const auto& final_slot = slot_of_cup_.back();
+    int64_t aim = 0;
+    double nearest = 1e9;
+    for (int i = 0; i < 3; ++i)
+      if (const double d = dist_xy(w.pos(cups_[i]), w.tcp()); d < nearest) nearest = d, aim = final_slot[i];
+    return {{"answer", final_slot[toy_cup_]},
+            {"choice", chosen_cup_ < 0 ? -1 : final_slot[chosen_cup_]},
+            {"aim", aim},
+            {"swaps", static_cast<int64_t>(swaps_.size())},
+            {"start", toy_cup_}};
+  }
 
  private:
   static bool lifted(const World& w, int cup) {
@@ -295,7 +315,7 @@ class ShellGameTask : public TaskInstance {
 
   std::array<Vec3, 3> slots_{};
   std::array<int, 3> cups_{};
-  int toy_ = -1, toy_cup_ = 0;
+  int toy_ = -1, toy_cup_ = 0, chosen_cup_ = -1;
   std::vector<std::array<int, 2>> swaps_;
   std::vector<std::array<int, 3>> slot_of_cup_;
 };

@@ -33,6 +33,11 @@ struct TaskInstance {
   virtual void scripted(World& w, int t, double f) {}
   /// The expert's plan for the episode just reset.
   virtual std::unique_ptr<Expert> expert() const = 0;
+  /// Called after every step the robot is in control (when the rules run), so that a task can remember what the
+  /// episode did (the shell game: the first cup lifted or knocked over, even if it was put down again).
+  virtual void track(const World& w) {}
+  /// What the episode chose and what the right answer was, now (Env::task_facts); empty for most tasks.
+  virtual TaskFacts facts(const World& w) const { return {}; }
 };
 
 /// The registry's factories, one per task folder.

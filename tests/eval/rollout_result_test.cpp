@@ -35,10 +35,13 @@ std::vector<metrics::EpisodeResult> sample_episodes() {
   c.task = "shell_game";
   c.end_reason = metrics::EndReason::kEnvDone;
   c.env_reason = "knocked_over";  // the environment's own word, kept beside the folded reason
+  c.task_facts = {{"answer", 2}, {"choice", 0}, {"aim", 0}, {"swaps", 3}, {"start", 1}};
   return {a, b, c};
 }
 
-void expect_same(const std::vector<metrics::EpisodeResult>& x, const std::vector<metrics::EpisodeResult>& y) {
+// The CSV keeps the fixed columns only: it reads back without the task facts.
+void expect_same(const std::vector<metrics::EpisodeResult>& x, const std::vector<metrics::EpisodeResult>& y,
+                 bool with_facts = true) {
   ASSERT_EQ(x.size(), y.size());
   for (size_t i = 0; i < x.size(); ++i) {
     EXPECT_EQ(x[i].task, y[i].task);
@@ -53,6 +56,10 @@ void expect_same(const std::vector<metrics::EpisodeResult>& x, const std::vector
     EXPECT_EQ(x[i].env_reason, y[i].env_reason);
     EXPECT_EQ(x[i].completion_step, y[i].completion_step);
     EXPECT_EQ(x[i].gate_trace, y[i].gate_trace);
+    if (with_facts)
+      EXPECT_EQ(x[i].task_facts, y[i].task_facts);
+    else
+      EXPECT_TRUE(x[i].task_facts.empty());
   }
 }
 
@@ -72,7 +79,7 @@ TEST(RolloutResult, JsonJsonlAndCsvRoundTrip) {
   for (const auto& e : eps) append_episode_jsonl(dir.file("e.jsonl"), e);
   expect_same(read_episodes(dir.file("e.jsonl")), eps);
   write_episodes_csv(dir.file("e.csv"), eps);
-  expect_same(read_episodes(dir.file("e.csv")), eps);
+  expect_same(read_episodes(dir.file("e.csv")), eps, /*with_facts=*/false);
   // A record written before env_reason existed reads with it empty.
   std::string old = episode_to_json(eps[2]);
   const std::string field = "\"env_reason\":\"knocked_over\",";

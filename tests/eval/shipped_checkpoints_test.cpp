@@ -2,6 +2,7 @@
 // a short episode, so a change of format or architecture cannot silently break them.
 #include <algorithm>
 #include <filesystem>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -80,5 +81,34 @@ TEST(ShippedCheckpoints, EpisodesComeOutAsWhenEndedOnesAreStillComputedShuffled)
   expect_same_episodes_without_ended_rows({"recap.shuffle_history=true"});
 }
 TEST(ShippedCheckpoints, MemorylessModelLoadsAndActs) { expect_short_episode("none.safetensors", false); }
+
+// Shell-game rollouts keep the task's facts at the end of each episode, and they agree with how it ended: a success or
+// an overshoot chose the toy's cup, a wrong choice another, a knocked-over cup some cup, anything else none.
+TEST(ShippedCheckpoints, ShellGameEpisodesRecordTheirChoice) {
+  mvam::policy::Policy policy =
+      mvam::policy::Policy::load(std::string(MVAM_SOURCE_DIR) + "/models/membench/none.safetensors");
+  mvam::eval::RolloutOptions o;
+  o.episodes = 8;
+  o.num_envs = 8;
+  o.videos = 0;
+  std::set<std::string> ends;
+  for (const auto& e : mvam::eval::run_rollouts(policy, "shell_game", o)) {
+    SCOPED_TRACE("seed " + std::to_string(e.seed) + ", " + e.env_reason);
+    ASSERT_EQ(e.task_facts.size(), 5u);
+    const int64_t choice = e.task_facts.at("choice"), answer = e.task_facts.at("answer");
+    EXPECT_GE(answer, 0);
+    EXPECT_LE(answer, 2);
+    if (e.success || e.env_reason == "overshoot")
+      EXPECT_EQ(choice, answer);
+    else if (e.env_reason == "wrong_choice")
+      EXPECT_TRUE(choice >= 0 && choice != answer) << choice;
+    else if (e.env_reason == "knocked_over")
+      EXPECT_GE(choice, 0);
+    else
+      EXPECT_EQ(choice, -1);
+    ends.insert(e.env_reason);
+  }
+  EXPECT_GE(ends.size(), 2u);  // several kinds of ending, or the checks above were not all exercised
+}
 
 }  // namespace

@@ -200,6 +200,9 @@ StepResult drive(Env& env, std::array<double, 3> goal, float grip, int steps) {
   return r;
 }
 
+// The shell game's slots by the y of what stands in them: 0 = left (y = -15 cm) ... 2 = right (y = +15 cm).
+int64_t slot_at(const std::array<double, 3>& p) { return p[1] < -0.075 ? 0 : p[1] > 0.075 ? 2 : 1; }
+
 TEST(SimRules, ShellGameLiftingTheWrongCupFails) {
   Env env("shell_game", no_render());
   env.reset(4);
@@ -221,6 +224,12 @@ TEST(SimRules, ShellGameLiftingTheWrongCupFails) {
   EXPECT_TRUE(r.done);
   EXPECT_FALSE(r.success);
   EXPECT_EQ(r.end_reason, "wrong_choice");
+  // The facts name the lifted cup's slot as the choice, the toy's as the answer.
+  const TaskFacts f = env.task_facts();
+  EXPECT_EQ(f.at("choice"), slot_at(c));
+  EXPECT_EQ(f.at("aim"), slot_at(c));
+  EXPECT_EQ(f.at("answer"), slot_at(toy));
+  EXPECT_NE(f.at("choice"), f.at("answer"));
 }
 
 // A cup knocked onto its side shows what is under it: the episode fails as knocked_over, whether it is the toy's cup
@@ -245,7 +254,60 @@ TEST(SimRules, ShellGameKnockingACupOverFails) {
     EXPECT_TRUE(r.done) << "toy cup " << toy_cup;
     EXPECT_FALSE(r.success) << "toy cup " << toy_cup;
     EXPECT_EQ(r.end_reason, "knocked_over") << "toy cup " << toy_cup;
+    // A knocked-over cup is the episode's choice.
+    const TaskFacts f = env.task_facts();
+    EXPECT_EQ(f.at("choice"), slot_at(c)) << "toy cup " << toy_cup;
+    EXPECT_EQ(f.at("answer"), slot_at(toy)) << "toy cup " << toy_cup;
   }
+}
+
+// The expert lifts the toy's cup: its choice is the answer, and the answer follows the toy through the swaps.
+// Before the episode's end nothing is chosen; tasks without a choice have no facts.
+TEST(SimTaskFacts, ShellGameExpertChoosesTheAnswer) {
+  Env env("shell_game", no_render());
+  EXPECT_TRUE(env.task_facts().empty());
+  for (uint64_t seed = 0; seed < 6; ++seed) {
+    env.reset(seed);
+    auto expert = make_expert("shell_game");
+    TaskFacts f = env.task_facts();
+    EXPECT_EQ(f.at("choice"), -1);
+    EXPECT_GE(f.at("start"), 0);
+    EXPECT_LE(f.at("start"), 2);
+    EXPECT_GE(f.at("swaps"), 1);
+    EXPECT_LE(f.at("swaps"), 3);
+    StepResult r;
+    while (!r.done) r = env.step(expert->act(env));
+    ASSERT_TRUE(r.success) << "seed " << seed;
+    f = env.task_facts();
+    EXPECT_EQ(f.at("answer"), slot_at(env.body_pos("toy"))) << "seed " << seed;
+    EXPECT_EQ(f.at("choice"), f.at("answer")) << "seed " << seed;
+    EXPECT_EQ(f.at("aim"), f.at("answer")) << "seed " << seed;
+  }
+  Env bowl("bowl_x3", no_render());
+  bowl.reset(0);
+  EXPECT_TRUE(bowl.task_facts().empty());
+}
+
+// The choice is the first cup lifted, and stays so when it is put down again (an overshoot) and no cup is up at the end.
+TEST(SimTaskFacts, ShellGameChoiceOutlastsTheLift) {
+  EnvOptions o = no_render();
+  o.success_hold_steps = -1;  // run on after the lift, as under the policy's own stop
+  Env env("shell_game", o);
+  env.reset(4);
+  while (env.scripted_phase()) env.step({0, 0, 0, 0, 0, 0, -1});
+  const auto toy = env.body_pos("toy");
+  drive(env, {toy[0], toy[1], 0.15}, -1, 12);
+  drive(env, {toy[0], toy[1], 0.055}, -1, 10);
+  drive(env, {toy[0], toy[1], 0.055}, 1, 5);
+  StepResult r = drive(env, {toy[0], toy[1], 0.15}, 1, 10);
+  ASSERT_TRUE(r.success);
+  ASSERT_FALSE(r.done);
+  r = drive(env, {toy[0], toy[1], 0.056}, 1, 12);  // set it down over the toy and let go
+  for (int k = 0; k < 10 && !r.done; ++k) r = drive(env, {toy[0], toy[1], 0.15}, -1, 1);
+  EXPECT_EQ(r.end_reason, "overshoot");
+  const TaskFacts f = env.task_facts();
+  EXPECT_EQ(f.at("choice"), slot_at(toy));
+  EXPECT_EQ(f.at("choice"), f.at("answer"));
 }
 
 }  // namespace

@@ -3,6 +3,7 @@
 
 #include "commands.h"
 #include "memoryvam/core/atomic_file.h"
+#include "memoryvam/eval/choice_table.h"
 #include "memoryvam/eval/eval_config.h"
 #include "memoryvam/eval/rollout.h"
 #include "memoryvam/eval/rollout_result.h"
@@ -55,8 +56,13 @@ void run_eval(const EvalArgs& a) {
   const auto summaries = eval::summarize(all);
   const eval::Table table = eval::task_detail_table(summaries);
   eval::write_table(table, a.out, "results");
-  fmt::print("{}\nresults: {}/results.md (.csv, .json), episodes: {}/episodes.json, videos: {}/videos\n",
-             eval::to_markdown(table), a.out, a.out, a.out);
+  fmt::print("{}\n", eval::to_markdown(table));
+  if (const eval::Table choices = eval::choice_table(all); !choices.rows.empty()) {
+    eval::write_table(choices, a.out, "choices");
+    fmt::print("{}\nchoices: {}/choices.md (.csv, .json)\n", eval::to_markdown(choices), a.out);
+  }
+  fmt::print("results: {}/results.md (.csv, .json), episodes: {}/episodes.json, videos: {}/videos\n", a.out, a.out,
+             a.out);
 }
 
 }  // namespace

@@ -19,7 +19,8 @@ namespace mvam::eval {
 void write_episodes_json(const std::string& path, const std::vector<metrics::EpisodeResult>& episodes);
 /// Appends one episode as a JSON line (flushed), creating the file if needed.
 void append_episode_jsonl(const std::string& path, const metrics::EpisodeResult& episode);
-/// Writes a CSV with a header row; the gate trace is one space-separated column. Atomic.
+/// Writes a CSV with a header row; the gate trace is one space-separated column. The task facts are left out
+/// (their keys differ by task; the JSON files keep them). Atomic.
 void write_episodes_csv(const std::string& path, const std::vector<metrics::EpisodeResult>& episodes);
 
 /// Reads a file written by any writer above, chosen by extension (.json, .jsonl, .csv). Every record is

@@ -10,6 +10,7 @@
 // The record lives with the metrics (completion timing reads its gate trace and t*) so that they depend on core
 // alone; its files (JSON, JSON lines, CSV) are eval's (eval/rollout_result.h).
 #include <cstdint>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -64,6 +65,9 @@ struct EpisodeResult {
   std::vector<double> gate_trace;
   /// True completion step t* from the environment (first step the last subgoal counted), or -1 if never.
   int64_t completion_step = -1;
+  /// The task's facts at the episode's end (sim::Env::task_facts, e.g. the shell game's "answer" and "choice"
+  /// slots); empty for tasks without any. Kept in the JSON files, not in the CSV's fixed columns.
+  std::map<std::string, int64_t> task_facts;
 
   /// subgoals_done / subgoals_total (0 when the goal length is 0).
   double tiered_success() const;

@@ -17,6 +17,7 @@
 // The immutable scene (mjModel) is compiled once per Env; reset() only rewrites the per-episode mjData.
 #include <array>
 #include <cstdint>
+#include <map>
 #include <memory>
 #include <string>
 #include <vector>
@@ -76,6 +77,12 @@ struct StepResult {
   std::string end_reason;  ///< "" (running), "success", "t_max", "overshoot", "wrong_choice"
 };
 
+/// Task-specific facts about an episode's state, for analysis only (the policy never sees them), e.g. the shell
+/// game's {"answer": slot of the toy, "choice": slot of the first cup lifted or knocked over (-1: none yet), "aim":
+/// slot of the cup nearest the gripper now, "swaps": 1-3, "start": the toy's first slot}; slots count 0 = left ...
+/// 2 = right in the agent view. Tasks with a choice report "answer" and "choice" (docs/benchmark.md lists every task's keys).
+using TaskFacts = std::map<std::string, int64_t>;
+
 /// MuJoCo's library version as the loaded library reports it, e.g. "2.2.2" (for `memoryvam doctor`).
 std::string mujoco_version();
 
@@ -106,6 +113,8 @@ class Env {
   int subgoals_done() const;
   /// True while the scene itself is moving things (shell game shuffle); actions are ignored then.
   bool scripted_phase() const;
+  /// The task's facts about the current state (TaskFacts; empty for tasks without any, and before reset()).
+  TaskFacts task_facts() const;
 
   // Read-only state, for experts and tests.
   const mjModel_* model() const;

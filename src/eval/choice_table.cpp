@@ -1,0 +1,84 @@
+#include "memoryvam/eval/choice_table.h"
+
+#include <map>
+#include <string>
+#include <tuple>
+
+namespace mvam::eval {
+
+namespace {
+
+// Right answers and the chance of them among pairs (pick, answer), pick >= 0.
+struct PickCount {
+  int64_t counted = 0, right = 0;
+  std::map<int64_t, int64_t> picks, answers;
+
+  void add(int64_t pick, int64_t answer) {
+    ++counted;
+    right += pick == answer;
+    ++picks[pick];
+    ++answers[answer];
+  }
+  double right_pct() const { return counted > 0 ? 100.0 * right / counted : 0.0; }
+  double chance_pct() const {
+    double p = 0;
+    for (const auto& [option, n] : picks) {
+      const auto it = answers.find(option);
+      if (it != answers.end()) p += double(n) * double(it->second);
+    }
+    return counted > 0 ? 100.0 * p / (double(counted) * double(counted)) : 0.0;
+  }
+};
+
+struct Group {
+  int64_t episodes = 0;
+  bool has_aim = false;
+  PickCount choice, aim;
+};
+
+Cell pct_or_missing(const PickCount& c, double pct) { return c.counted > 0 ? Cell::number(pct, 1) : Cell::missing(); }
+
+}  // namespace
+
+Table choice_table(const std::vector<metrics::EpisodeResult>& episodes) {
+  using Key = std::tuple<std::string, std::string, std::string>;
+  std::vector<Key> order;
+  std::map<Key, Group> groups;
+  for (const auto& e : episodes) {
+    const auto answer = e.task_facts.find("answer"), choice = e.task_facts.find("choice");
+    if (answer == e.task_facts.end() || choice == e.task_facts.end()) continue;
+    const Key key{e.variant, e.backbone, e.task};
+    auto [it, fresh] = groups.try_emplace(key);
+    if (fresh) order.push_back(key);
+    Group& g = it->second;
+    ++g.episodes;
+    if (choice->second >= 0) g.choice.add(choice->second, answer->second);
+    if (const auto aim = e.task_facts.find("aim"); aim != e.task_facts.end()) {
+      g.has_aim = true;
+      g.aim.add(aim->second, answer->second);
+    }
+  }
+  Table t;
+  t.title = "Choices: how often the episode chose, and chose right, against chance";
+  t.columns = {"variant", "backbone", "task",      "episodes",   "chose",     "right",
+               "right %", "chance %", "aimed right", "aimed right %", "aim chance %"};
+  for (const auto& key : order) {
+    const Group& g = groups.at(key);
+    const auto& [variant, backbone, task] = key;
+    t.rows.push_back({Cell::text(variant), Cell::text(backbone), Cell::text(task), Cell::integer(g.episodes),
+                      Cell::integer(g.choice.counted), Cell::integer(g.choice.right),
+                      pct_or_missing(g.choice, g.choice.right_pct()), pct_or_missing(g.choice, g.choice.chance_pct()),
+                      g.has_aim ? Cell::integer(g.aim.right) : Cell::missing(),
+                      pct_or_missing(g.aim, g.aim.right_pct()), pct_or_missing(g.aim, g.aim.chance_pct())});
+  }
+  t.notes = {"chose: episodes that ended with a choice made (the shell game: a cup lifted or knocked over); right %: of "
+             "those, the share that chose the answer (the toy's cup).",
+             "chance %: what a choice made without knowing the answer would score with the same leaning on the same "
+             "episodes, sum over options of P(choice) x P(answer).",
+             "aimed: the option nearest the gripper when the episode ended, over every episode (also those that "
+             "chose nothing); aim chance % as above."};
+  t.validate();
+  return t;
+}
+
+}  // namespace mvam::eval
