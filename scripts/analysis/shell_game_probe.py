@@ -11,10 +11,16 @@ demos by epoch, scored on the test demos (accuracy; chance is the share of the m
 - last:      a linear classifier on the last scripted frame's embedding (the cups look alike: near chance);
 - gru:       a GRU over the scripted frames' embeddings;
 - perceiver: K learned queries cross-attending over the embeddings plus sinusoidal time codes (L layers);
-- pixels:    a small CNN per 32 x 32 frame, then a GRU (what the frames themselves hold, as an upper bound).
+- pixels:    a small CNN per 32 x 32 frame, then a GRU (what the frames themselves hold, as an upper bound);
+- first, first_pixels: a linear classifier on the first frame alone (the reveal, the toy in sight), on its
+  embedding and on its 32 x 32 pixels.
 
-The answer is the slot (0 left, 1 middle, 2 right) where the expert closes its gripper; the scripted phase ends at
-the first frame where the gripper has moved (actions are ignored until then).
+`--target start` asks every probe for the toy's *first* slot instead: the first-frame probes show whether the
+embedding shows where the toy is at all, the sequence probes whether they can carry a fact across the swaps.
+
+The answer is the slot (0 left, 1 middle, 2 right) where the expert closes its gripper; the first slot is read off
+the toy's yellow pixels in the first frame; the scripted phase ends at the first frame where the gripper has moved
+(actions are ignored until then).
 
     memoryvam collect --task shell_game --episodes 1200 --resolution 64 --seed 777 --out D/shell.hdf5
     memoryvam embed --preset models/membench/full.toml --data D/shell.hdf5
@@ -32,18 +38,24 @@ from safetensors_np import load
 
 ap = argparse.ArgumentParser()
 ap.add_argument("dataset")
-ap.add_argument("--probes", default="last,gru,perceiver,pixels")
+ap.add_argument("--probes", default="first,first_pixels,last,gru,perceiver,pixels")
+ap.add_argument("--target", default="answer", choices=["answer", "start", "pair"],
+                help="answer: the toy's final slot; start: its first slot (in sight in the first frame); pair: which "
+                     "two slots swapped (one-swap demos only: {start, answer}, or the other two when they agree)")
+ap.add_argument("--swaps", type=int, default=0, help="only the demos with this many swaps (0: all)")
+ap.add_argument("--limit", type=int, default=0, help="use at most this many of those demos (0: all)")
 ap.add_argument("--epochs", type=int, default=60)
 ap.add_argument("--seed", type=int, default=0)
 args = ap.parse_args()
 torch.manual_seed(args.seed)
+np.random.seed(args.seed)
 torch.set_num_threads(1)
 
 # ---- Data: per demo the scripted frames, their embeddings, the answer and the number of swaps.
 emb, meta = load(args.dataset[:-len(".hdf5")] + ".embeddings.safetensors")
 f = h5py.File(args.dataset, "r")
 names = sorted(f["data"].keys(), key=lambda s: int(s.split("_")[1]))
-E, P, Y, S = [], [], [], []
+E, P, Y, S, Y0 = [], [], [], [], []
 for n in names:
     g = f[f"data/{n}"]
     ee = g["obs/ee_pos"][:]
@@ -52,16 +64,26 @@ for n in names:
     close = int(np.nonzero(g["actions"][:, 6] > 0)[0][0])
     y = ee[close, 1]
     E.append(emb[n][:cut].astype(np.float32))
-    rgb = g["obs/agentview_rgb"][:cut].astype(np.float32) / 127.5 - 1.0  # [T, 64, 64, 3]
-    P.append(rgb.reshape(cut, 32, 2, 32, 2, 3).mean((2, 4)).transpose(0, 3, 1, 2))  # [T, 3, 32, 32]
+    if "pixels" in args.probes:
+        rgb = g["obs/agentview_rgb"][:cut].astype(np.float32) / 127.5 - 1.0  # [T, 64, 64, 3]
+        P.append(rgb.reshape(cut, 32, 2, 32, 2, 3).mean((2, 4)).transpose(0, 3, 1, 2))  # [T, 3, 32, 32]
     Y.append(0 if y < -0.075 else 2 if y > 0.075 else 1)
+    first = g["obs/agentview_rgb"][0].astype(int)
+    column = np.nonzero((first[..., 0] > 180) & (first[..., 1] > 140) & (first[..., 2] < 90))[1].mean()
+    Y0.append(0 if column < 25 else 2 if column > 37 else 1)
     S.append(int(round((cut - 13) / 12)))
 N = len(names)
-Y, S = np.array(Y), np.array(S)
+Y, S, Y0 = np.array(Y), np.array(S), np.array(Y0)
 lengths = np.array([len(e) for e in E])
 T = lengths.max()
+if args.target == "pair" and args.swaps != 1:
+    raise SystemExit("--target pair needs --swaps 1")
 order = np.random.RandomState(args.seed).permutation(N)
-n_test = n_val = N // 6
+if args.swaps:
+    order = order[S[order] == args.swaps]
+if args.limit:
+    order = order[:args.limit]
+n_test = n_val = len(order) // 6
 test, val, train = order[:n_test], order[n_test:n_test + n_val], order[n_test + n_val:]
 mu = np.concatenate([E[i] for i in train]).mean(0)
 sd = np.concatenate([E[i] for i in train]).std(0) + 1e-6
@@ -75,13 +97,13 @@ def pad(seqs, shape):
 
 
 Xe = pad([(e - mu) / sd for e in E], (E[0].shape[1],))
-Xp = pad(P, P[0].shape[1:])
+Xp = pad(P, P[0].shape[1:]) if P else None
 L = torch.from_numpy(lengths)
-Yt = torch.from_numpy(Y)
-print(f"{N} demos (train {len(train)}, val {len(val)}, test {len(test)}); scripted frames {lengths.min()}-{T}; "
+
+print(f"{N} demos, {len(order)} used (train {len(train)}, val {len(val)}, test {len(test)}); scripted frames {lengths.min()}-{T}; "
       f"encoder {meta.get('encoder', '?')}; answers left/middle/right {np.bincount(Y, minlength=3).tolist()}; "
-      f"swaps 1/2/3 {np.bincount(S, minlength=4)[1:].tolist()}")
-print(f"chance (most common answer on the test demos): {np.bincount(Y[test]).max() / len(test):.3f}")
+      f"swaps 1/2/3 {np.bincount(S, minlength=4)[1:].tolist()}; first slots {np.bincount(Y0, minlength=3).tolist()}")
+
 
 
 # ---- Probes.
@@ -92,6 +114,15 @@ class Last(nn.Module):
 
     def forward(self, x, lens):
         return self.out(x[torch.arange(len(x)), lens - 1])
+
+
+class First(nn.Module):
+    def __init__(self, d):
+        super().__init__()
+        self.out = nn.Linear(d, 3)
+
+    def forward(self, x, lens):
+        return self.out(x[:, 0].reshape(len(x), -1))
 
 
 class Gru(nn.Module):
@@ -150,7 +181,17 @@ def pixel_frame():
                          nn.Conv2d(32, 32, 3, 2, 1), nn.ReLU(), nn.Flatten(), nn.Linear(32 * 4 * 4, 128))
 
 
+# The pair swapped in a one-swap demo: 0 = slots {0, 1}, 1 = {0, 2}, 2 = {1, 2}.
+pair_index = {(0, 1): 0, (0, 2): 1, (1, 2): 2}
+pair = np.array([pair_index[tuple(sorted({a, b}))] if a != b else pair_index[tuple(sorted({0, 1, 2} - {a}))]
+                 for a, b in zip(Y0, Y)])
+labels = {"answer": Y, "start": Y0, "pair": pair}[args.target]
+print(f"target {args.target}; chance (its most common slot on the test demos): "
+      f"{np.bincount(labels[test]).max() / len(test):.3f}")
+
+
 def fit(name, model, X):
+    Yt = torch.from_numpy(labels)
     opt = torch.optim.AdamW(model.parameters(), lr=1e-3, weight_decay=1e-2)
     lossf = nn.CrossEntropyLoss()
 
@@ -159,7 +200,7 @@ def fit(name, model, X):
         with torch.no_grad():
             pred = torch.cat([model(X[idx[k:k + 100]], L[idx[k:k + 100]]).argmax(1) for k in range(0, len(idx), 100)])
         model.train()
-        return (pred.numpy() == Y[idx]), pred.numpy()
+        return (pred.numpy() == labels[idx]), pred.numpy()
 
     best = (-1.0, None, 0, 0.0)
     for epoch in range(args.epochs):
@@ -175,9 +216,11 @@ def fit(name, model, X):
             right, _ = accuracy(test)
             best = (v, right, epoch, accuracy(train)[0].mean())
     v, right, epoch, tr = best
-    by_swaps = " ".join(f"{s} swap{'s' if s > 1 else ''} {right[S[test] == s].mean():.2f}" for s in (1, 2, 3))
-    print(f"{name:9s} test {right.mean():.3f} ({by_swaps}); val {v:.3f}, train {tr:.3f} at epoch {epoch + 1}",
-          flush=True)
+    final_train = accuracy(train)[0].mean()
+    by_swaps = " ".join(f"{s} swap{'s' if s > 1 else ''} {right[S[test] == s].mean():.2f}" for s in (1, 2, 3)
+                        if (S[test] == s).any())
+    print(f"{name:9s} test {right.mean():.3f} ({by_swaps}); val {v:.3f}, train {tr:.3f} at epoch {epoch + 1} "
+          f"(train {final_train:.3f} after {args.epochs})", flush=True)
 
 
 d = Xe.shape[2]
@@ -190,5 +233,9 @@ for p in args.probes.split(","):
         fit("perceiver", Perceiver(d), Xe)
     elif p == "pixels":
         fit("pixels", Gru(0, frame=pixel_frame()), Xp)
+    elif p == "first":
+        fit("first", First(d), Xe)
+    elif p == "first_pixels":
+        fit("first_pix", First(3 * 32 * 32), Xp)
     else:
-        raise SystemExit(f"unknown probe {p!r}: choose from last, gru, perceiver, pixels")
+        raise SystemExit(f"unknown probe {p!r}: choose from first, first_pixels, last, gru, perceiver, pixels")

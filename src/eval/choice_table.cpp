@@ -71,8 +71,8 @@ Table choice_table(const std::vector<metrics::EpisodeResult>& episodes) {
                       g.has_aim ? Cell::integer(g.aim.right) : Cell::missing(),
                       pct_or_missing(g.aim, g.aim.right_pct()), pct_or_missing(g.aim, g.aim.chance_pct())});
   }
-  t.notes = {"chose: episodes that ended with a choice made (the shell game: the first cup lifted or knocked over); right %: of "
-             "those, the share that chose the answer (the toy's cup).",
+  t.notes = {"chose: episodes that ended with a choice made (the shell game: the first cup lifted or knocked over); "
+             "right %: of those, the share that chose the answer (the toy's cup).",
              "chance %: what a choice made without knowing the answer would score with the same leaning on the same "
              "episodes, sum over options of P(choice) x P(answer).",
              "aimed: the option nearest the gripper when the episode ended, over every episode (also those that "

@@ -11,13 +11,13 @@
 
 #include "memoryvam/core/atomic_file.h"
 #include "memoryvam/core/system_info.h"
+#include "memoryvam/eval/choice_table.h"
 #include "memoryvam/eval/completion_timing_table.h"
 #include "memoryvam/eval/memory_analysis_tables.h"
 #include "memoryvam/eval/plot.h"
 #include "memoryvam/eval/report.h"
 #include "memoryvam/eval/rollout_result.h"
 #include "memoryvam/eval/stop_ratio_table.h"
-#include "memoryvam/eval/choice_table.h"
 #include "memoryvam/eval/success_table.h"
 #include "memoryvam/sim/task.h"
 

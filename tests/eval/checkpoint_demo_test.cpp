@@ -21,12 +21,12 @@ namespace {
 
 namespace fs = std::filesystem;
 
-void save_tiny_policy(const std::string& variant, const std::string& path) {
+void save_tiny_policy(const std::string& variant, const std::string& path, const std::string& task = "bowl_plate") {
   torch::manual_seed(0);
   core::Config cfg = core::Config::load_preset("tiny");
   cfg.set("run.variant=\"" + variant + "\"");
   cfg.set("policy.max_steps=12");
-  policy::Policy::from_config(cfg, {sim::find_task("bowl_plate").instruction}).save(path);
+  policy::Policy::from_config(cfg, {sim::find_task(task).instruction}).save(path);
 }
 
 TEST(CheckpointDemo, EvaluatesEverySettingOnTheSameSeeds) {
@@ -62,6 +62,27 @@ TEST(CheckpointDemo, EvaluatesEverySettingOnTheSameSeeds) {
     EXPECT_TRUE(fs::exists(fmt::format("{}/videos/bowl_plate_unet_{}_seed{}.mp4", plan.out_dir, v, none[0].seed))) << v;
   EXPECT_TRUE(fs::exists(plan.out_dir + "/gate_bowl_plate.png"));
   EXPECT_NE(r.summary_markdown.find("Base skill"), std::string::npos);
+}
+
+// On the shell game the demo adds the choices table, one row per setting (here no episode gets past the shuffle).
+TEST(CheckpointDemo, ReportsTheShellGameChoices) {
+  mvam::test::TempDir dir;
+  save_tiny_policy("full", dir.file("full.safetensors"), "shell_game");
+  save_tiny_policy("none", dir.file("none.safetensors"), "shell_game");
+  core::Config cfg = core::Config::load_preset("tiny");
+  cfg.set("demo.checkpoints=\"" + dir.path() + "\"");
+  cfg.set("demo.out_dir=\"" + dir.file("out") + "\"");
+  CheckpointDemoPlan plan = CheckpointDemoPlan::from(cfg);
+  plan.tasks = {"shell_game"};
+  plan.base_task.clear();
+  plan.episodes = 1;
+  const auto r = run_checkpoint_demo(plan);
+  const Table t = read_table_json(plan.out_dir + "/choices.json");
+  ASSERT_EQ(t.rows.size(), 3u);
+  EXPECT_EQ(t.rows[0][0].display, "none");
+  EXPECT_EQ(t.rows[2][0].display, "full_shuffled");
+  EXPECT_EQ(t.rows[0][4].value, 0.0);  // chose: a 12-step episode ends during the shuffle
+  EXPECT_NE(r.summary_markdown.find("Choices"), std::string::npos);
 }
 
 }  // namespace

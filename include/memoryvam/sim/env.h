@@ -80,7 +80,8 @@ struct StepResult {
 /// Task-specific facts about an episode's state, for analysis only (the policy never sees them), e.g. the shell
 /// game's {"answer": slot of the toy, "choice": slot of the first cup lifted or knocked over (-1: none yet), "aim":
 /// slot of the cup nearest the gripper now, "swaps": 1-3, "start": the toy's first slot}; slots count 0 = left ...
-/// 2 = right in the agent view. Tasks with a choice report "answer" and "choice" (docs/benchmark.md lists every task's keys).
+/// 2 = right in the agent view. Tasks with a choice report "answer" and "choice" (docs/benchmark.md lists every
+/// task's keys).
 using TaskFacts = std::map<std::string, int64_t>;
 
 /// MuJoCo's library version as the loaded library reports it, e.g. "2.2.2" (for `memoryvam doctor`).
