@@ -12,8 +12,8 @@
 
 namespace mvam::test {
 
-inline policy::Policy serve_tiny_policy() {
-  policy::Policy p = policy::Policy::from_config(core::Config::load_preset("tiny"), {kBowl});
+inline policy::Policy serve_tiny_policy(const std::string& instruction = kBowl) {
+  policy::Policy p = policy::Policy::from_config(core::Config::load_preset("tiny"), {instruction});
   torch::NoGradGuard no_grad;
   torch::manual_seed(16);
   for (auto& t : p.model()->parameters())

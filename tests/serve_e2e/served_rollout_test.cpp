@@ -7,13 +7,15 @@
 #include "memoryvam/eval/rollout.h"
 #include "memoryvam/eval/served_rollout.h"
 #include "memoryvam/serve/policy_server.h"
+#include "memoryvam/sim/task.h"
 #include "serve/tiny_policy.h"
 
 using namespace mvam;
 
-TEST(ServeRollout, EpisodesThroughTheServerEqualDirectRollouts) {
-  policy::Policy policy = test::serve_tiny_policy();
-  const std::string task = "bowl_plate";
+namespace {
+
+void expect_served_equal_direct(const std::string& task, size_t num_facts) {
+  policy::Policy policy = test::serve_tiny_policy(sim::find_task(task).instruction);
   eval::RolloutOptions direct;
   direct.episodes = 3;
   direct.num_envs = 1;  // B = 1, as each server connection is
@@ -47,6 +49,8 @@ TEST(ServeRollout, EpisodesThroughTheServerEqualDirectRollouts) {
     EXPECT_EQ(g.success, e.success) << "episode " << i;
     EXPECT_EQ(g.subgoals_done, e.subgoals_done) << "episode " << i;
     EXPECT_EQ(g.end_reason, e.end_reason) << "episode " << i;
+    EXPECT_EQ(g.task_facts.size(), num_facts) << "episode " << i;
+    EXPECT_EQ(g.task_facts, e.task_facts) << "episode " << i;
     ASSERT_EQ(g.gate_trace.size(), e.gate_trace.size()) << "episode " << i;
     for (size_t t = 0; t < e.gate_trace.size(); ++t) EXPECT_NEAR(g.gate_trace[t], e.gate_trace[t], 1e-6) << "episode " << i << " step " << t;
   }
@@ -54,3 +58,11 @@ TEST(ServeRollout, EpisodesThroughTheServerEqualDirectRollouts) {
   EXPECT_GT(got.infer_ms.size(), 0u);
   EXPECT_EQ(server.stats().errors, 0);
 }
+
+}  // namespace
+
+TEST(ServeRollout, EpisodesThroughTheServerEqualDirectRollouts) { expect_served_equal_direct("bowl_plate", 0); }
+
+// The shell game's episodes carry their task facts (the toy's slots, the swaps) both ways; 20 steps end during the
+// shuffle, so they differ only by seed.
+TEST(ServeRollout, ShellGameEpisodesKeepTheirTaskFacts) { expect_served_equal_direct("shell_game", 5); }
