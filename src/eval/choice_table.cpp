@@ -38,6 +38,17 @@ struct Group {
 
 Cell pct_or_missing(const PickCount& c, double pct) { return c.counted > 0 ? Cell::number(pct, 1) : Cell::missing(); }
 
+// "11 / 12 / 21": the count of each option from 0 to the largest seen (for the shell game: left / middle / right).
+Cell counts_by_option(const std::map<int64_t, int64_t>& counts) {
+  if (counts.empty()) return Cell::missing();
+  std::string text;
+  for (int64_t option = 0; option <= counts.rbegin()->first; ++option) {
+    const auto it = counts.find(option);
+    text += (option > 0 ? " / " : "") + std::to_string(it == counts.end() ? 0 : it->second);
+  }
+  return Cell::text(text);
+}
+
 }  // namespace
 
 Table choice_table(const std::vector<metrics::EpisodeResult>& episodes) {
@@ -60,21 +71,23 @@ Table choice_table(const std::vector<metrics::EpisodeResult>& episodes) {
   }
   Table t;
   t.title = "Choices: how often the episode chose, and chose right, against chance";
-  t.columns = {"variant", "backbone", "task",      "episodes",   "chose",     "right",
-               "right %", "chance %", "aimed right", "aimed right %", "aim chance %"};
+  t.columns = {"variant",       "backbone",     "task",        "episodes",      "chose",
+               "right",         "right %",      "chance %",    "chose by option", "answers of the choices",
+               "aimed right",   "aimed right %", "aim chance %"};
   for (const auto& key : order) {
     const Group& g = groups.at(key);
     const auto& [variant, backbone, task] = key;
     t.rows.push_back({Cell::text(variant), Cell::text(backbone), Cell::text(task), Cell::integer(g.episodes),
                       Cell::integer(g.choice.counted), Cell::integer(g.choice.right),
                       pct_or_missing(g.choice, g.choice.right_pct()), pct_or_missing(g.choice, g.choice.chance_pct()),
-                      g.has_aim ? Cell::integer(g.aim.right) : Cell::missing(),
+                      counts_by_option(g.choice.picks), counts_by_option(g.choice.answers), g.has_aim ? Cell::integer(g.aim.right) : Cell::missing(),
                       pct_or_missing(g.aim, g.aim.right_pct()), pct_or_missing(g.aim, g.aim.chance_pct())});
   }
   t.notes = {"chose: episodes that ended with a choice made (the shell game: the first cup lifted or knocked over); "
              "right %: of those, the share that chose the answer (the toy's cup).",
              "chance %: what a choice made without knowing the answer would score with the same leaning on the same "
-             "episodes, sum over options of P(choice) x P(answer).",
+             "episodes, sum over options of P(choice) x P(answer); the two by-option columns count both, option 0 "
+             "first (the shell game: left / middle / right).",
              "aimed: the option nearest the gripper when the episode ended, over every episode (also those that "
              "chose nothing); aim chance % as above."};
   t.validate();

@@ -22,6 +22,13 @@ double value(const Table& t, size_t row, const std::string& column) {
   return 0;
 }
 
+std::string text(const Table& t, size_t row, const std::string& column) {
+  for (size_t c = 0; c < t.columns.size(); ++c)
+    if (t.columns[c] == column) return t.rows.at(row).at(c).display;
+  ADD_FAILURE() << "no column " << column;
+  return "";
+}
+
 TEST(ChoiceTable, CountsRightChoicesAgainstTheChanceOfTheSameLeaning) {
   // "none" always picks slot 2 when it picks; answers among its choices are 0, 0, 2, 1: right 1 of 4, and chance
   // P(choice=2) * P(answer=2) = 1 * 1/4 = 25 %. It aims at 2 in all five episodes (answers 0, 0, 2, 1, 2): right 2,
@@ -45,6 +52,8 @@ TEST(ChoiceTable, CountsRightChoicesAgainstTheChanceOfTheSameLeaning) {
   EXPECT_EQ(value(t, 0, "right"), 1);
   EXPECT_NEAR(value(t, 0, "right %"), 25.0, 1e-9);
   EXPECT_NEAR(value(t, 0, "chance %"), 25.0, 1e-9);
+  EXPECT_EQ(text(t, 0, "chose by option"), "0 / 0 / 4");
+  EXPECT_EQ(text(t, 0, "answers of the choices"), "2 / 1 / 1");
   EXPECT_EQ(value(t, 0, "aimed right"), 2);
   EXPECT_NEAR(value(t, 0, "aimed right %"), 40.0, 1e-9);
   EXPECT_NEAR(value(t, 0, "aim chance %"), 40.0, 1e-9);
@@ -60,6 +69,7 @@ TEST(ChoiceTable, NoChoicesGiveNoRowsAndMissingPercentages) {
   EXPECT_EQ(value(t, 0, "chose"), 0);
   EXPECT_TRUE(t.rows[0][6].is_missing);  // right % of no choices
   EXPECT_TRUE(t.rows[0][7].is_missing);
+  EXPECT_TRUE(t.rows[0][8].is_missing);  // nothing chosen, by option
   EXPECT_EQ(value(t, 0, "aim chance %"), 0.0);  // aimed at 0, the answer was 1
 }
 
