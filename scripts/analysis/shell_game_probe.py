@@ -44,6 +44,9 @@ ap.add_argument("--target", default="answer", choices=["answer", "start", "pair"
                      "two slots swapped (one-swap demos only: {start, answer}, or the other two when they agree)")
 ap.add_argument("--swaps", type=int, default=0, help="only the demos with this many swaps (0: all)")
 ap.add_argument("--limit", type=int, default=0, help="use at most this many of those demos (0: all)")
+ap.add_argument("--toy-moved", action="store_true",
+                help="with --swaps 1: only the demos whose swap moved the toy's cup (answer != start), as in a shell "
+                     "game whose swaps always move it")
 ap.add_argument("--epochs", type=int, default=60)
 ap.add_argument("--seed", type=int, default=0)
 args = ap.parse_args()
@@ -76,11 +79,13 @@ N = len(names)
 Y, S, Y0 = np.array(Y), np.array(S), np.array(Y0)
 lengths = np.array([len(e) for e in E])
 T = lengths.max()
-if args.target == "pair" and args.swaps != 1:
-    raise SystemExit("--target pair needs --swaps 1")
+if (args.target == "pair" or args.toy_moved) and args.swaps != 1:
+    raise SystemExit("--target pair and --toy-moved need --swaps 1")
 order = np.random.RandomState(args.seed).permutation(N)
 if args.swaps:
     order = order[S[order] == args.swaps]
+if args.toy_moved:
+    order = order[Y[order] != Y0[order]]
 if args.limit:
     order = order[:args.limit]
 n_test = n_val = len(order) // 6
