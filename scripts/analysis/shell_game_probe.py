@@ -26,8 +26,6 @@ the toy's yellow pixels in the first frame; the scripted phase ends at the first
     memoryvam embed --preset models/membench/full.toml --data D/shell.hdf5
     /usr/bin/python3 scripts/analysis/shell_game_probe.py D/shell.hdf5 [--probes first,perceiver,...]
         [--target answer|start|pair] [--swaps 1 [--toy-moved]] [--limit N] [--epochs 60]
-
-(run it from scripts/analysis/, or with that folder on PYTHONPATH, for safetensors_np)
 """
 import argparse
 import math
