@@ -19,24 +19,26 @@ struct PickCount {
     ++picks[pick];
     ++answers[answer];
   }
-  double right_pct() const { return counted > 0 ? 100.0 * right / counted : 0.0; }
+  // Both percentages need counted > 0 (pct_or_missing checks it).
+  double right_pct() const { return 100.0 * right / counted; }
   double chance_pct() const {
     double p = 0;
     for (const auto& [option, n] : picks) {
       const auto it = answers.find(option);
       if (it != answers.end()) p += double(n) * double(it->second);
     }
-    return counted > 0 ? 100.0 * p / (double(counted) * double(counted)) : 0.0;
+    return 100.0 * p / (double(counted) * double(counted));
   }
 };
 
 struct Group {
   int64_t episodes = 0;
-  bool has_aim = false;
   PickCount choice, aim;
 };
 
-Cell pct_or_missing(const PickCount& c, double pct) { return c.counted > 0 ? Cell::number(pct, 1) : Cell::missing(); }
+Cell pct_or_missing(const PickCount& c, double (PickCount::*pct)() const) {
+  return c.counted > 0 ? Cell::number((c.*pct)(), 1) : Cell::missing();
+}
 
 // "11 / 12 / 21": the count of each option from 0 to the largest seen (for the shell game: left / middle / right).
 Cell counts_by_option(const std::map<int64_t, int64_t>& counts) {
@@ -64,10 +66,7 @@ Table choice_table(const std::vector<metrics::EpisodeResult>& episodes) {
     Group& g = it->second;
     ++g.episodes;
     if (choice->second >= 0) g.choice.add(choice->second, answer->second);
-    if (const auto aim = e.task_facts.find("aim"); aim != e.task_facts.end()) {
-      g.has_aim = true;
-      g.aim.add(aim->second, answer->second);
-    }
+    if (const auto aim = e.task_facts.find("aim"); aim != e.task_facts.end()) g.aim.add(aim->second, answer->second);
   }
   Table t;
   t.title = "Choices: how often the episode chose, and chose right, against chance";
@@ -77,11 +76,12 @@ Table choice_table(const std::vector<metrics::EpisodeResult>& episodes) {
   for (const auto& key : order) {
     const Group& g = groups.at(key);
     const auto& [variant, backbone, task] = key;
+    const Cell aimed_right = g.aim.counted > 0 ? Cell::integer(g.aim.right) : Cell::missing();
     t.rows.push_back({Cell::text(variant), Cell::text(backbone), Cell::text(task), Cell::integer(g.episodes),
                       Cell::integer(g.choice.counted), Cell::integer(g.choice.right),
-                      pct_or_missing(g.choice, g.choice.right_pct()), pct_or_missing(g.choice, g.choice.chance_pct()),
-                      counts_by_option(g.choice.picks), counts_by_option(g.choice.answers), g.has_aim ? Cell::integer(g.aim.right) : Cell::missing(),
-                      pct_or_missing(g.aim, g.aim.right_pct()), pct_or_missing(g.aim, g.aim.chance_pct())});
+                      pct_or_missing(g.choice, &PickCount::right_pct), pct_or_missing(g.choice, &PickCount::chance_pct),
+                      counts_by_option(g.choice.picks), counts_by_option(g.choice.answers), aimed_right,
+                      pct_or_missing(g.aim, &PickCount::right_pct), pct_or_missing(g.aim, &PickCount::chance_pct)});
   }
   t.notes = {"chose: episodes that ended with a choice made (the shell game: the first cup lifted or knocked over); "
              "right %: of those, the share that chose the answer (the toy's cup).",

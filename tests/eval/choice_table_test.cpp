@@ -15,19 +15,14 @@ metrics::EpisodeResult pick(const std::string& variant, int64_t answer, int64_t 
   return e;
 }
 
-double value(const Table& t, size_t row, const std::string& column) {
+Cell cell(const Table& t, size_t row, const std::string& column) {
   for (size_t c = 0; c < t.columns.size(); ++c)
-    if (t.columns[c] == column) return t.rows.at(row).at(c).value.value();
+    if (t.columns[c] == column) return t.rows.at(row).at(c);
   ADD_FAILURE() << "no column " << column;
-  return 0;
+  return Cell::missing();
 }
-
-std::string text(const Table& t, size_t row, const std::string& column) {
-  for (size_t c = 0; c < t.columns.size(); ++c)
-    if (t.columns[c] == column) return t.rows.at(row).at(c).display;
-  ADD_FAILURE() << "no column " << column;
-  return "";
-}
+double value(const Table& t, size_t row, const std::string& column) { return cell(t, row, column).value.value_or(-1); }
+std::string text(const Table& t, size_t row, const std::string& column) { return cell(t, row, column).display; }
 
 TEST(ChoiceTable, CountsRightChoicesAgainstTheChanceOfTheSameLeaning) {
   // "none" always picks slot 2 when it picks; answers among its choices are 0, 0, 2, 1: right 1 of 4, and chance
