@@ -52,6 +52,7 @@ std::vector<ChildEnv> one_compute_thread_env() {
 ChildrenResult run_children(const std::vector<ChildCommand>& commands, const SuperviseOptions& options) {
   for (const auto& c : commands)
     if (c.argv.empty()) throw Error("run_children: a command without an executable");
+  const DeferSecondStop defer;  // from the first fork on, a second Ctrl-C is this function's to handle
   std::vector<pid_t> pids;
   std::vector<std::thread> relays;
   auto abandon = [&](const std::string& why) {
@@ -92,18 +93,26 @@ ChildrenResult run_children(const std::vector<ChildCommand>& commands, const Sup
     }
   }
 
-  // Supervise: pass a stop signal on once; after a failure (when asked to) give the rest grace_s, then kill them.
+  // Supervise: pass a stop signal on once; a second one kills the children (they would otherwise run on without
+  // their output pipe until a write ends them by SIGPIPE); after a failure (when asked to) give the rest grace_s, then
+  // kill them.
   ChildrenResult r;
   r.codes.assign(pids.size(), 0);
   std::vector<bool> running(pids.size(), true);
   size_t left = pids.size();
-  bool forwarded = false;
+  bool forwarded = false, killed = false;
   std::chrono::steady_clock::time_point failed_at;
   while (left > 0) {
     if (!forwarded && stop_signal() != 0) {
       for (size_t i = 0; i < pids.size(); ++i)
         if (running[i]) ::kill(-pids[i], stop_signal());
       forwarded = true;
+    }
+    if (!killed && stop_count() >= 2) {
+      spdlog::warn("a second stop signal: killing {} at once", commands.size() == 1 ? "the child" : "the children");
+      for (size_t i = 0; i < pids.size(); ++i)
+        if (running[i]) ::kill(-pids[i], SIGKILL);
+      killed = true;
     }
     if (r.first_failed >= 0 && options.stop_others_on_failure &&
         std::chrono::duration<double>(std::chrono::steady_clock::now() - failed_at).count() > options.grace_s)

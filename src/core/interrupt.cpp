@@ -6,10 +6,14 @@ namespace mvam::core {
 namespace {
 
 volatile std::sig_atomic_t g_stop_signal = 0;
+volatile std::sig_atomic_t g_stop_count = 0;
+volatile std::sig_atomic_t g_deferring = 0;
 
 extern "C" void on_stop_signal(int sig) {
   g_stop_signal = sig;
-  std::signal(sig, SIG_DFL);  // a second Ctrl-C ends the process at once
+  g_stop_count = g_stop_count + 1;
+  // A second Ctrl-C ends the process at once; a supervisor takes the second itself (DeferSecondStop), a third ends it.
+  if (g_deferring == 0 || g_stop_count >= 2) std::signal(sig, SIG_DFL);
 }
 
 }  // namespace
@@ -29,10 +33,23 @@ void install_stop_handlers() {
 
 int stop_signal() { return g_stop_signal; }
 
+int stop_count() { return g_stop_count; }
+
+DeferSecondStop::DeferSecondStop() { g_deferring = 1; }
+
+DeferSecondStop::~DeferSecondStop() {
+  g_deferring = 0;
+  // One signal came while deferring: the handler is still installed, so restore "the next one kills at once".
+  if (g_stop_count == 1) std::signal(g_stop_signal, SIG_DFL);
+}
+
 void check_stop() {
   if (const int sig = g_stop_signal) throw Interrupted(sig);
 }
 
-void request_stop_for_test(int signal) { g_stop_signal = signal; }
+void request_stop_for_test(int signal) {
+  g_stop_signal = signal;
+  g_stop_count = signal == 0 ? 0 : g_stop_count + 1;
+}
 
 }  // namespace mvam::core

@@ -1,4 +1,5 @@
-// Child processes side by side: exit codes, prefixed output, environment, stop-signal forwarding, failure policy.
+// Child processes side by side: exit codes, prefixed output, environment, stop-signal forwarding, a second stop
+// signal, failure policy.
 #include "memoryvam/core/child_processes.h"
 
 #include <gtest/gtest.h>
@@ -6,6 +7,8 @@
 #include <chrono>
 #include <csignal>
 #include <thread>
+
+#include <unistd.h>
 
 #include "memoryvam/core/interrupt.h"
 
@@ -68,6 +71,26 @@ TEST(ChildProcesses, AStopSignalIsPassedOnToEveryChildOnce) {
   stopper.join();
   request_stop_for_test(0);
   EXPECT_EQ(r.codes, (std::vector<int>{11, 11}));
+}
+
+TEST(ChildProcesses, ASecondStopSignalKillsChildrenThatIgnoreTheFirst) {
+  // Children that ignore SIGINT would run on; the second signal kills them (SIGKILL: 128 + 9) well before they end.
+  // Real signals through main()'s handlers: without the deferral, the second one would end this test program.
+  install_stop_handlers();
+  std::thread stopper([] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    ::kill(::getpid(), SIGINT);
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    ::kill(::getpid(), SIGINT);
+  });
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto r = run_children({shell("trap '' INT; sleep 30", "a"), shell("trap '' INT; sleep 30", "b")}, {false, 0.0});
+  const double waited = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  stopper.join();
+  EXPECT_EQ(stop_count(), 2);
+  request_stop_for_test(0);
+  EXPECT_EQ(r.codes, (std::vector<int>{137, 137}));
+  EXPECT_LT(waited, 10.0);
 }
 
 }  // namespace

@@ -6,8 +6,9 @@
 //   mvam::core::ChildrenResult r = mvam::core::run_children(cmds, {});   // r.codes: 0, or 128 + signal, per command
 //
 // Each child runs in a process group of its own, so a terminal's Ctrl-C reaches only this process, which passes
-// SIGINT or SIGTERM on to every running child's group exactly once (each then stops cleanly: interrupt.h); a kill
-// reaches the child's own children too, which would otherwise keep its output pipe open. With
+// SIGINT or SIGTERM on to every running child's group exactly once (each then stops cleanly: interrupt.h); a second
+// signal kills every running child's group at once (SIGKILL), and a third ends this process. A kill reaches the
+// child's own children too, which would otherwise keep its output pipe open. With
 // prefix_output, the child's stdout and stderr come through a pipe and every line is printed to stderr as
 // "[label] line", so the output of commands that run side by side stays readable.
 #include <string>

@@ -1,7 +1,8 @@
 #pragma once
 // SIGINT / SIGTERM stop long commands cleanly. main() installs the handlers; the first signal only sets a flag
-// (and restores the default action, so a second one kills at once); long loops call check_stop() between units of
-// work — core::Progress::update() does, so every loop that shows progress stops within one unit. check_stop()
+// (and restores the default action, so a second one kills at once, unless a supervisor defers it: DeferSecondStop);
+// long loops call check_stop() between units of work — core::Progress::update() does, so every loop that shows
+// progress stops within one unit. check_stop()
 // throws Interrupted: RAII temporaries (AtomicFile, DatasetWriter) delete themselves while it unwinds, the trainer
 // writes a checkpoint of the finished step first, and main exits with 128 + the signal (130 SIGINT, 143 SIGTERM).
 #include <exception>
@@ -27,9 +28,22 @@ class Interrupted : public std::exception {
 void install_stop_handlers();
 /// The signal that asked to stop, or 0.
 int stop_signal();
+/// How many stop signals came (a supervisor acts on the second: DeferSecondStop).
+int stop_count();
 /// Throws Interrupted when a stop was asked for.
 void check_stop();
-/// Sets or clears the flag as a signal would (tests).
+/// While one exists, a second stop signal does not end this process at once: it is counted, so a supervisor of child
+/// processes (child_processes.h) can kill them before it exits instead of leaving them to run on unsupervised; a
+/// third one ends the process at once.
+class DeferSecondStop {
+ public:
+  DeferSecondStop();
+  ~DeferSecondStop();
+  DeferSecondStop(const DeferSecondStop&) = delete;
+  DeferSecondStop& operator=(const DeferSecondStop&) = delete;
+};
+
+/// Sets the flag and counts one signal as a signal would; 0 clears both (tests).
 void request_stop_for_test(int signal);
 
 }  // namespace mvam::core
