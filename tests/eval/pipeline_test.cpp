@@ -186,6 +186,39 @@ TEST(Pipeline, ReproduceRunsEveryVariantAndSharesTheMemorylessPhase) {
   EXPECT_DOUBLE_EQ(*replay.rows[1][2].value, 2.0 * *replay.rows[0][2].value);  // t* doubles
 }
 
+TEST(Pipeline, ReproduceCountsTheShellGamesChoices) {
+  mvam::test::TempDir dir;
+  const Config cfg = Config::load_preset("tiny");
+  auto plan = mvam::eval::PipelinePlan::from(cfg, "reproduce");
+  plan.out_dir = dir.path();
+  plan.tasks = {"shell_game", "bowl_plate"};
+  plan.backbones = {"dit"};
+  plan.variants = {"none"};
+  plan.recon_ablation = plan.shuffled_control = false;
+  plan.heldout_demos = 0;
+  mvam::eval::run_pipeline(cfg, plan);
+  // One row, the shell game's (bowl_plate's episodes end in no choice), counting what the episode file records.
+  const auto episodes = mvam::eval::read_episodes(dir.path() + "/eval/dit_none/shell_game.json");
+  ASSERT_FALSE(episodes.empty());
+  int chose = 0, right = 0;
+  for (const auto& e : episodes) {
+    const int64_t choice = e.task_facts.at("choice");
+    chose += choice >= 0;
+    right += choice >= 0 && choice == e.task_facts.at("answer");
+  }
+  const auto t = mvam::eval::read_table_json(dir.path() + "/report/tables/13_choices.json");
+  ASSERT_EQ(t.rows.size(), 1u);
+  const auto at = [&](const std::string& column) {
+    const auto c = std::find(t.columns.begin(), t.columns.end(), column);
+    EXPECT_NE(c, t.columns.end()) << column;
+    return t.rows[0].at(static_cast<size_t>(c - t.columns.begin()));
+  };
+  EXPECT_EQ(at("task").display, "shell_game");
+  EXPECT_EQ(*at("episodes").value, static_cast<double>(episodes.size()));
+  EXPECT_EQ(*at("chose").value, chose);
+  EXPECT_EQ(*at("right").value, right);
+}
+
 TEST(Pipeline, EqualComputeGivesTheMemorylessVariantItsOwnLongerStage1) {
   mvam::test::TempDir dir;
   const Config cfg = Config::load_preset("tiny");
