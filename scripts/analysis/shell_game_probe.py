@@ -48,6 +48,10 @@ ap.add_argument("--limit", type=int, default=0, help="use at most this many of t
 ap.add_argument("--toy-moved", action="store_true",
                 help="with --swaps 1: only the demos whose swap moved the toy's cup (answer != start), as in a shell "
                      "game whose swaps always move it")
+ap.add_argument("--ahead", type=int, default=0,
+                help="K > 0: also train the perceiver, without the answer, to predict the embedding's change K frames "
+                     "past the scripted phase (x[cut-1+K] - x[cut-1], a delta reconstruction K steps ahead), then read "
+                     "the answer off its prediction (nearest training-answer centroid)")
 ap.add_argument("--epochs", type=int, default=60)
 ap.add_argument("--seed", type=int, default=0)
 args = ap.parse_args()
@@ -59,7 +63,7 @@ torch.set_num_threads(1)
 emb, meta = load(args.dataset[:-len(".hdf5")] + ".embeddings.safetensors")
 f = h5py.File(args.dataset, "r")
 names = sorted(f["data"].keys(), key=lambda s: int(s.split("_")[1]))
-E, P, Y, S, Y0 = [], [], [], [], []
+E, P, Y, S, Y0, F = [], [], [], [], [], []
 for n in names:
     g = f[f"data/{n}"]
     ee = g["obs/ee_pos"][:]
@@ -68,6 +72,8 @@ for n in names:
     close = int(np.nonzero(g["actions"][:, 6] > 0)[0][0])
     y = ee[close, 1]
     E.append(emb[n][:cut].astype(np.float32))
+    if args.ahead:
+        F.append((emb[n][min(cut - 1 + args.ahead, len(emb[n]) - 1)] - emb[n][cut - 1]).astype(np.float32))
     if "pixels" in args.probes:
         rgb = g["obs/agentview_rgb"][:cut].astype(np.float32) / 127.5 - 1.0  # [T, 64, 64, 3]
         P.append(rgb.reshape(cut, 32, 2, 32, 2, 3).mean((2, 4)).transpose(0, 3, 1, 2))  # [T, 3, 32, 32]
@@ -157,7 +163,7 @@ def sinusoid(t, d):
 class Perceiver(nn.Module):
     """K queries; each layer: queries attend over [queries; frames + time code], then an FFN (Flamingo's resampler)."""
 
-    def __init__(self, d, width=128, queries=8, layers=2, heads=4):
+    def __init__(self, d, width=128, queries=8, layers=2, heads=4, outputs=3):
         super().__init__()
         self.proj = nn.Linear(d, width)
         self.q = nn.Parameter(torch.randn(queries, width) * 0.02)
@@ -167,7 +173,7 @@ class Perceiver(nn.Module):
         self.ffn = nn.ModuleList([nn.Sequential(nn.LayerNorm(width), nn.Linear(width, 4 * width), nn.GELU(),
                                                 nn.Linear(4 * width, width)) for _ in range(layers)])
         self.register_buffer("pe", sinusoid(T, width))
-        self.out = nn.Linear(width, 3)
+        self.out = nn.Linear(width, outputs)
 
     def forward(self, x, lens):
         B, t = x.shape[:2]
@@ -229,8 +235,52 @@ def fit(name, model, X):
           f"(train {final_train:.3f} after {args.epochs})", flush=True)
 
 
+def fit_future(model, X):
+    """Trains on the change K frames ahead (MSE, standardised), chosen by validation MSE; scores on the test demos
+    how much of the target's variance it explains and whether its prediction's nearest answer centroid (the training
+    demos' mean target per answer) is the answer. The same read on the true targets is the ceiling."""
+    Ft = np.stack(F)
+    fm, fs = Ft[train].mean(0), Ft[train].std(0) + 1e-6
+    Ft = torch.from_numpy((Ft - fm) / fs)
+    centroids = torch.stack([Ft[train][labels[train] == c].mean(0) for c in range(3)])
+
+    def read(pred, idx):
+        return (torch.cdist(pred, centroids).argmin(1).numpy() == labels[idx]).mean()
+
+    def predict(idx):
+        model.eval()
+        with torch.no_grad():
+            out = torch.cat([model(X[idx[k:k + 100]], L[idx[k:k + 100]]) for k in range(0, len(idx), 100)])
+        model.train()
+        return out
+
+    def explained(pred, idx):
+        return 1.0 - ((pred - Ft[idx]) ** 2).mean().item() / Ft[idx].var(0).mean().item()
+
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-3, weight_decay=1e-2)
+    best = (-1e9, 0.0, 0.0, 0)
+    for epoch in range(args.epochs):
+        perm = np.random.permutation(train)
+        for k in range(0, len(perm), 32):
+            b = perm[k:k + 32]
+            loss = ((model(X[b], L[b]) - Ft[b]) ** 2).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        v = explained(predict(val), val)
+        if v > best[0]:
+            pt = predict(test)
+            best = (v, explained(pt, test), read(pt, test), epoch)
+    v, r2, acc, epoch = best
+    print(f"future+{args.ahead}: true targets' nearest answer centroid {read(Ft[test], test):.3f} (ceiling); "
+          f"perceiver explains {r2:.3f} of the test variance (val {v:.3f}, epoch {epoch + 1}), its prediction's "
+          f"nearest answer centroid {acc:.3f}", flush=True)
+
+
 d = Xe.shape[2]
-for p in args.probes.split(","):
+if args.ahead:
+    fit_future(Perceiver(d, outputs=F[0].shape[0]), Xe)
+for p in filter(None, args.probes.split(",")):
     if p == "last":
         fit("last", Last(d), Xe)
     elif p == "gru":

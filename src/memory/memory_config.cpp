@@ -84,6 +84,8 @@ void ReconOptions::validate() const {
   require_positive(head_dim(), "recon.head_dim");
   require_positive(ffn_mult(), "recon.ffn_mult");
   if (!(lambda() >= 0.0)) throw Error("recon.lambda must be >= 0");
+  if (ahead() < 0) throw Error("recon.ahead = " + std::to_string(ahead()) + ": must be >= 0 frames (0: off)");
+  if (!(ahead_lambda() >= 0.0)) throw Error("recon.ahead_lambda must be >= 0");
 }
 
 void CueGateOptions::validate() const {
@@ -163,7 +165,9 @@ MemoryConfig MemoryConfig::from(const core::Config& cfg) {
       .num_heads(cfg.get_or<int64_t>("recon.num_heads", c.num_heads()))
       .head_dim(cfg.get_or<int64_t>("recon.head_dim", c.head_dim()))
       .ffn_mult(cfg.get_or<int64_t>("recon.ffn_mult", c.ffn_mult()))
-      .lambda(cfg.get_or<double>("recon.lambda", c.lambda()));
+      .lambda(cfg.get_or<double>("recon.lambda", c.lambda()))
+      .ahead(cfg.get_or<int64_t>("recon.ahead", c.ahead()))
+      .ahead_lambda(cfg.get_or<double>("recon.ahead_lambda", c.ahead_lambda()));
 
   auto& g = m.gate;
   g.d_mem(r.dim())

@@ -42,6 +42,14 @@ ReconTargets recon_targets(const at::Tensor& x_in, const at::Tensor& mask, const
   return t;
 }
 
+at::Tensor ahead_loss(ReconDecoderImpl& decoder, const RecapOutput& G, const at::Tensor& from, const at::Tensor& to) {
+  check_shape(to, from.sizes().vec(), "look-ahead frame x_{t+K}");
+  auto token = [](const at::Tensor& x) { return x.dim() == 2 ? x.unsqueeze(1) : x.mean(1, /*keepdim=*/true); };
+  const at::Tensor x = token(from), delta = token(to) - x;  // [B, 1, D_clip]
+  const at::Tensor one_pair = torch::ones({x.size(0), 1}, x.options().dtype(torch::kBool));
+  return recon_loss(decoder.forward(G.tokens, x, G.mask), delta, one_pair);
+}
+
 at::Tensor recon_loss(const at::Tensor& pred, const at::Tensor& delta, const at::Tensor& mask) {
   check_dim(pred, 3, "recon prediction");
   check_shape(delta, {pred.size(0), pred.size(1), pred.size(2)}, "recon target delta");

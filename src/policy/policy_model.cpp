@@ -48,6 +48,8 @@ PolicyModelImpl::PolicyModelImpl(const core::Config& cfg) {
       throw Error("cue_gate.d_lang = " + std::to_string(go.d_lang()) + " but text_encoder.pooled_dim = " +
                   std::to_string(text_encoder->pooled_dim()) + "; make them equal");
     cue_gate = register_module("cue_gate", memory::CueGate(go));
+    // Trained beside the memory in both stages when asked for; inference never calls it.
+    if (memory_config.recon.ahead() > 0) ahead = register_module("ahead", memory::ReconDecoder(memory_config.recon));
   }
 
   // Action decoder for the backbone family; Pathway 2 decides whether it reads G.
@@ -177,6 +179,7 @@ std::vector<at::Tensor> PolicyModelImpl::stage2_parameters() {
   if (recap) add(*recap);
   for (const auto& p : backbone->memory_parameters()) out.push_back(p);
   if (cue_gate) add(*cue_gate);
+  if (ahead) add(*ahead);
   if (video_former) add(*video_former);
   if (action_head) add(*action_head);
   if (action_transformer) add(*action_transformer);

@@ -65,6 +65,7 @@ Stage1ModelImpl::Stage1ModelImpl(const core::Config& cfg) {
   if (memory_config.enabled()) {
     recap = register_module("recap", memory::RecapCompressor(memory_config.recap));
     recon = register_module("recon", memory::ReconDecoder(memory_config.recon));
+    if (memory_config.recon.ahead() > 0) ahead = register_module("ahead", memory::ReconDecoder(memory_config.recon));
     memory::CueGateOptions go = memory_config.gate;
     const int64_t pooled = backbone->feature_dims().pooled_dim;
     const std::string kind = backbone->kind();
@@ -83,7 +84,7 @@ GroupRules Stage1ModelImpl::group_rules(double memory_lr_mult, Stage1Trainable t
   GroupRules r;
   r.memory_lr_mult = memory_lr_mult;
   r.frozen_prefixes = {"autoencoder."};
-  r.memory_prefixes = {"recap.", "recon.", "cue_gate."};
+  r.memory_prefixes = {"recap.", "recon.", "ahead.", "cue_gate."};
   for (const auto& n : backbone->memory_parameter_names()) r.memory_prefixes.push_back("backbone." + n);
   if (trainable == Stage1Trainable::kAttention) r.base_names = attention_parameter_names();
   return r;
@@ -136,6 +137,12 @@ Stage1Loss stage1_loss(Stage1ModelImpl& model, const WindowBatch& batch, const b
     const at::Tensor x = model.recap->standardize(batch.history.embeddings);
     memory::ReconTargets rt = memory::recon_targets(x, batch.history.mask, batch.history.frame_index);
     out.recon = memory::recon_loss(model.recon(G.tokens, rt.x_prev, G.mask), rt.delta, rt.mask);
+    // L_ahead: G must also foresee the change K frames past the history, x_{t+K} − x_t, in the same units.
+    if (model.ahead) {
+      if (!batch.ahead_from.defined()) throw Error("stage1: recon.ahead is on but the batch has no look-ahead frames");
+      out.ahead = memory::ahead_loss(*model.ahead, G, model.recap->standardize(batch.ahead_from),
+                                     model.recap->standardize(batch.ahead_to));
+    }
   }
   // L_eos: the Cue Gate on pooled features of one fixed-noise forward (detached by the gate) plus G and ℓ.
   at::Tensor pooled;
@@ -154,6 +161,7 @@ Stage1Loss stage1_loss(Stage1ModelImpl& model, const WindowBatch& batch, const b
   memory::CueGateOutput q = model.cue_gate(pooled, G.tokens, text.pooled, G.mask);
   out.eos = memory::cue_gate_loss(q.logits, batch.complete, mc.gate.m_eos());
   out.loss = out.loss + options.lambda_recon * out.recon + options.lambda_eos * out.eos;
+  if (out.ahead.defined()) out.loss = out.loss + mc.recon.ahead_lambda() * out.ahead;
   return out;
 }
 
@@ -189,7 +197,8 @@ StepOutput Stage1Task::compute_loss(int64_t step) {
   {
     RECORD_USER_SCOPE(kScopeData);
     auto windows = shard_windows(sampler_, step, options_.batch_size);
-    b = data_.batch(windows, model_->memory_config.history, /*action_horizon=*/0, model_->memory_config.gate.w_eos())
+    b = data_.batch(windows, model_->memory_config.history, /*action_horizon=*/0, model_->memory_config.gate.w_eos(),
+                    model_->ahead ? model_->memory_config.recon.ahead() : 0)
             .to(device_);
   }
   model_->autoencoder->eval();
@@ -201,13 +210,16 @@ StepOutput Stage1Task::compute_loss(int64_t step) {
   out.metrics["video"] = l.video.item<double>();
   out.metrics["video_mse"] = l.video_mse.item<double>();
   if (l.recon.defined()) out.metrics["recon"] = l.recon.item<double>();
+  if (l.ahead.defined()) out.metrics["ahead"] = l.ahead.item<double>();
   if (l.eos.defined()) out.metrics["eos"] = l.eos.item<double>();
   return out;
 }
 
 StepFlops Stage1Task::count_step_flops(int64_t step) {
   auto windows = sampler_.sample(step, options_.batch_size);
-  WindowBatch b = data_.batch(windows, model_->memory_config.history, 0, model_->memory_config.gate.w_eos()).to(device_);
+  WindowBatch b = data_.batch(windows, model_->memory_config.history, 0, model_->memory_config.gate.w_eos(),
+                              model_->ahead ? model_->memory_config.recon.ahead() : 0)
+                      .to(device_);
   auto text = text_.index_select(b.instruction_ids);
   StepFlops f;
   f.forward = core::count_flops([&] { stage1_loss(*model_, b, text, options_, 0); });

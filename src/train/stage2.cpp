@@ -167,7 +167,9 @@ StepOutput Stage2Task::compute_loss(int64_t step) {
   {
     RECORD_USER_SCOPE(kScopeData);
     windows = shard_windows(sampler_, step, options_.batch_size);
-    b = data_.batch(windows, m.memory_config.history, m.horizon(), m.memory_config.gate.w_eos()).to(device_);
+    b = data_.batch(windows, m.memory_config.history, m.horizon(), m.memory_config.gate.w_eos(),
+                    m.ahead ? m.memory_config.recon.ahead() : 0)
+            .to(device_);
     pb.context = b.context;
     pb.text = text_.index_select(b.instruction_ids);
     // Normalised proprio and actions with the statistics stored in the model.
@@ -200,6 +202,14 @@ StepOutput Stage2Task::compute_loss(int64_t step) {
     at::Tensor eos = memory::cue_gate_loss(q.logits, b.complete, m.memory_config.gate.m_eos());
     out.loss = out.loss + options_.lambda_eos * eos;
     out.metrics["eos"] = eos.item<double>();
+  }
+  // The look-ahead loss (recon.ahead) keeps the memory foreseeing the next K frames while the heads train.
+  if (m.ahead) {
+    RECORD_USER_SCOPE(kScopeMemory);
+    at::Tensor ahead = memory::ahead_loss(*m.ahead, pb.memory, m.recap->standardize(b.ahead_from),
+                                          m.recap->standardize(b.ahead_to));
+    out.loss = out.loss + m.memory_config.recon.ahead_lambda() * ahead;
+    out.metrics["ahead"] = ahead.item<double>();
   }
   out.samples = options_.batch_size;
   if (options_.probe_every > 0 && (step + 1) % options_.probe_every == 0) {

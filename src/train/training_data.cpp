@@ -243,14 +243,16 @@ WindowBatch WindowBatch::to(const c10::Device& device) const {
   b.step = on(step);
   b.actions = on(actions);
   b.proprio = on(proprio);
+  b.ahead_from = on(ahead_from);
+  b.ahead_to = on(ahead_to);
   return b;
 }
 
 WindowBatch TrainingData::batch(const std::vector<data::Window>& windows, const memory::HistoryOptions& history,
-                                int64_t action_horizon, int64_t w_eos) const {
+                                int64_t action_horizon, int64_t w_eos, int64_t ahead) const {
   const int64_t B = static_cast<int64_t>(windows.size());
   if (B == 0) throw Error("TrainingData::batch: no windows");
-  std::vector<at::Tensor> ctx, fut, fut_valid, hist, acts, prop;
+  std::vector<at::Tensor> ctx, fut, fut_valid, hist, acts, prop, from, to;
   std::vector<int64_t> ids, steps, lens;
   for (const auto& w : windows) {
     const TrainingEpisode& e = episodes_.at(static_cast<size_t>(w.episode));
@@ -266,6 +268,12 @@ WindowBatch TrainingData::batch(const std::vector<data::Window>& windows, const 
     // the cap).
     if (e.embeddings.defined())
       hist.push_back(memory::stretch_history(e.embeddings.narrow(0, 0, w.history_length), w.history_stretch));
+    // The look-ahead pair: the history's last frame and the frame K steps later, in the episode's own time.
+    if (ahead > 0 && e.embeddings.defined()) {
+      const int64_t last = w.history_length - 1;
+      from.push_back(e.embeddings[last]);
+      to.push_back(e.embeddings[std::min(last + ahead, T - 1)]);
+    }
     // Action chunk a_t .. a_{t+H_a-1}, the last action repeated past the episode end.
     if (action_horizon > 0) {
       at::Tensor idx = at::arange(w.t, w.t + action_horizon, at::kLong).clamp_max(T - 1);
@@ -288,6 +296,10 @@ WindowBatch TrainingData::batch(const std::vector<data::Window>& windows, const 
   if (!hist.empty()) b.history = memory::pad_histories(hist, history.t_max(), history.overflow());
   if (!acts.empty()) b.actions = at::stack(acts);
   b.proprio = at::stack(prop);
+  if (!from.empty()) {
+    b.ahead_from = at::stack(from);
+    b.ahead_to = at::stack(to);
+  }
   return b;
 }
 

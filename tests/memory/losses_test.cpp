@@ -55,6 +55,22 @@ TEST(ReconDecoder, LossOnHandComputedCase) {
   EXPECT_EQ(p.grad().abs().sum().item<double>(), 0.0);
 }
 
+TEST(ReconDecoder, LookAheadLossIsOnePairPerRowThroughTheMeanToken) {
+  torch::manual_seed(0);
+  ReconDecoder d(ReconOptions().d_clip(6).dim(8).num_heads(2).head_dim(4).ffn_mult(2));
+  RecapOutput G{torch::randn({2, 3, 8}), torch::ones({2, 3}, torch::kBool)};
+  const auto from = torch::randn({2, 6}), to = torch::randn({2, 6});
+  // ||decoder(G, x_t) − (x_{t+K} − x_t)||² per row, then the mean over the rows.
+  const auto pred = d(G.tokens, from.unsqueeze(1), G.mask);
+  const double want = (pred - (to - from).unsqueeze(1)).pow(2).sum(-1).mean().item<double>();
+  EXPECT_NEAR(ahead_loss(*d, G, from, to).item<double>(), want, 1e-5);
+  // Frames of P tokens are read through their mean token.
+  const auto from3 = from.unsqueeze(1).repeat({1, 3, 1}) + torch::tensor({-1.f, 0.f, 1.f}).view({1, 3, 1});
+  const auto to3 = to.unsqueeze(1).repeat({1, 3, 1});
+  EXPECT_NEAR(ahead_loss(*d, G, from3, to3).item<double>(), want, 1e-5);
+  EXPECT_THROW(ahead_loss(*d, G, from, to3), Error);
+}
+
 TEST(CueGate, EosLabels) {
   // Episodes of length 12 and 4 with w_eos = 3: positives on the last 3 frames.
   const auto steps = torch::tensor({0, 8, 9, 11, 0, 1, 3}, torch::kLong);

@@ -52,7 +52,8 @@ TEST(MemoryConfig, VariantSwitches) {
 TEST(MemoryConfig, RejectsBadValues) {
   for (const char* bad : {"recap.num_heads=0", "recap.dim=-4", "recap.dim=33", "recap.temporal_pe=\"rope\"",
                           "history.t_hist=1", "history.overflow=\"drop\"", "cue_gate.m_eos=0.5",
-                          "cue_gate.tau=1.5", "recon.head_dim=0", "history.sigma_clip=-0.1"}) {
+                          "cue_gate.tau=1.5", "recon.head_dim=0", "history.sigma_clip=-0.1", "recon.ahead=-1",
+                          "recon.ahead_lambda=-0.5"}) {
     auto cfg = core::Config::load_preset("tiny");
     cfg.set(bad, /*allow_new=*/true);
     EXPECT_THROW(MemoryConfig::from(cfg), Error) << bad;

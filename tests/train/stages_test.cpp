@@ -144,6 +144,64 @@ TEST_F(TrainStages, StretchedWindowsLengthenOnlyTheHistory) {
   EXPECT_TRUE(torch::equal(slow.complete, plain.complete));
 }
 
+// recon.ahead = K: the batch carries x_t and x_{t+K} (the last frame past the end), Stage 1 adds λ·L_ahead and trains
+// the look-ahead decoder in the memory group, and Stage 2 warm-starts it and trains it on.
+TEST_F(TrainStages, LookAheadLossReadsTheFrameKStepsPastTheHistory) {
+  core::Config c = cfg();
+  c.set("recon.ahead=3");
+  c.set("recon.ahead_lambda=0.5");
+  core::seed_everything(0);
+  Stage1Model model(c);
+  ASSERT_TRUE(model->ahead);
+  core::load_module(*model->autoencoder, ae_);
+  TrainingDataOptions dopt;
+  dopt.encoder_name = backbone::make_frame_encoder(c)->name();
+  TrainingData data = TrainingData::load(files_, dopt, &model->autoencoder);
+  const data::WindowOptions wo = window_options(*model, 1, 0);
+  const std::vector<data::Window> w = {data::make_window(0, 16, 5, wo), data::make_window(1, 16, 14, wo)};
+  const WindowBatch plain = data.batch(w, model->memory_config.history, 0, 10);
+  EXPECT_FALSE(plain.ahead_from.defined());
+  const WindowBatch b = data.batch(w, model->memory_config.history, 0, 10, 3);
+  const auto& e0 = data.episodes()[0].embeddings;
+  const auto& e1 = data.episodes()[1].embeddings;
+  EXPECT_TRUE(torch::equal(b.ahead_from[0], e0[5]));
+  EXPECT_TRUE(torch::equal(b.ahead_to[0], e0[8]));
+  EXPECT_TRUE(torch::equal(b.ahead_from[1], e1[14]));
+  EXPECT_TRUE(torch::equal(b.ahead_to[1], e1[15]));  // past the end: the last frame
+
+  const Stage1Options so = Stage1Options::from(c);
+  auto text = model->text_encoder->encode(data.instructions()).index_select(b.instruction_ids);
+  torch::manual_seed(7);
+  const Stage1Loss l = stage1_loss(*model, b, text, so, 3);
+  ASSERT_TRUE(l.ahead.defined());
+  EXPECT_GT(l.ahead.item<double>(), 0.0);
+  const double sum = l.video.item<double>() + so.lambda_recon * l.recon.item<double>() +
+                     so.lambda_eos * l.eos.item<double>() + 0.5 * l.ahead.item<double>();
+  EXPECT_NEAR(l.loss.item<double>(), sum, 1e-4 * std::abs(sum));
+  EXPECT_THROW(stage1_loss(*model, plain, text, so, 3), Error);  // asked for, but not in the batch
+  const auto groups = group_parameters(*model, model->group_rules(10.0));
+  EXPECT_TRUE(std::any_of(groups[1].param_names.begin(), groups[1].param_names.end(),
+                          [](const std::string& n) { return n.rfind("ahead.", 0) == 0; }));
+
+  // Stage 2 (two steps from a two-step Stage 1): the decoder comes from Stage 1 and trains on, logged as "ahead".
+  c.set("stage1.memoryless_steps=0");
+  c.set("stage1.max_steps=2");
+  c.set("stage2.max_steps=2");
+  mvam::test::TempDir out;
+  RunBudget budget;
+  run_stage1(c, files_, ae_, out.path() + "/s1", budget);
+  const auto s1 = core::read_safetensors(resolve_stage1_checkpoint(out.path() + "/s1", c));
+  const auto r = run_stage2(c, files_, resolve_stage1_checkpoint(out.path() + "/s1", c), out.path() + "/s2", budget);
+  const auto s2 = core::read_safetensors(r.last_checkpoint);
+  const std::string key = "model/ahead.out_proj.weight";
+  ASSERT_TRUE(s1.tensors.count(key) && s2.tensors.count(key));
+  EXPECT_FALSE(torch::equal(s1.tensors.at(key), s2.tensors.at(key)));  // trained in Stage 2
+  std::ifstream metrics(out.path() + "/s2/metrics.jsonl");
+  std::string line;
+  ASSERT_TRUE(std::getline(metrics, line));
+  EXPECT_TRUE(nlohmann::json::parse(line).contains("ahead")) << line;
+}
+
 TEST_F(TrainStages, Stage1LossDecreasesWhenOverfittingOneBatch) {
   core::seed_everything(1);
   Stage1Model model(cfg());

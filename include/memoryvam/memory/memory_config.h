@@ -110,6 +110,11 @@ struct ReconOptions {
   TORCH_ARG(int64_t, ffn_mult) = 4;
   /// λ_recon, the loss weight in Stage 1.
   TORCH_ARG(double, lambda) = 1.0;
+  /// K > 0 adds a second decoder of the same shape, trained in Stage 1 to predict the change K frames past the
+  /// history, x_{t+K} − x_t (x_t its last frame), with weight ahead_lambda: a delta reconstruction of the future
+  /// rather than the past (not in the paper; docs/memory.md). 0: off, the paper's losses only.
+  TORCH_ARG(int64_t, ahead) = 0;
+  TORCH_ARG(double, ahead_lambda) = 1.0;
 
  public:
   void validate() const;

@@ -19,6 +19,7 @@
 #include <torch/nn/pimpl.h>
 
 #include "memoryvam/memory/memory_config.h"
+#include "memoryvam/memory/recap_compressor.h"
 #include "memoryvam/nn/attention.h"
 #include "memoryvam/nn/feed_forward.h"
 
@@ -59,5 +60,10 @@ class ReconDecoderImpl : public torch::nn::Cloneable<ReconDecoderImpl> {
   nn::FeedForward ff{nullptr};
 };
 TORCH_MODULE(ReconDecoder);
+
+/// The look-ahead loss (ReconOptions::ahead, not in the paper): recon_loss of decoder(G, x_t) against
+/// x_{t+K} − x_t, one pair per row. from = x_t, to = x_{t+K}: standardised frames [B, D_clip] or [B, P, D_clip]
+/// (through their mean token, as recon_targets does).
+at::Tensor ahead_loss(ReconDecoderImpl& decoder, const RecapOutput& G, const at::Tensor& from, const at::Tensor& to);
 
 }  // namespace mvam::memory

@@ -11,7 +11,8 @@
 //   at::Tensor a = model->sample_actions(f, b, seed);  // inference, normalised [B, H_a, 7]
 //   auto q = model->gate(f, b).prob;                   // [B]
 //
-// Submodule names (checkpoint keys "model/<name>.…"): autoencoder, backbone, recap, cue_gate (with memory),
+// Submodule names (checkpoint keys "model/<name>.…"): autoencoder, backbone, recap, cue_gate (with memory), ahead
+// (with memory and recon.ahead > 0: the look-ahead decoder Stage 2 trains beside the memory, never run at inference),
 // video_former + action_head (UNet) or action_transformer (DiT), normalizer (dataset statistics).
 // Variants (run.variant): "none" builds no recap / gate and passes no G anywhere; "pathway1" gives G to the
 // backbone only, "pathway2" to the action decoder only, "full" to both.
@@ -33,6 +34,7 @@
 #include "memoryvam/memory/cue_gate.h"
 #include "memoryvam/memory/memory_config.h"
 #include "memoryvam/memory/recap_compressor.h"
+#include "memoryvam/memory/recon_decoder.h"
 #include "memoryvam/policy/diffusion_action_head.h"
 #include "memoryvam/policy/flow_action_transformer.h"
 #include "memoryvam/policy/video_former.h"
@@ -96,8 +98,8 @@ class PolicyModelImpl : public torch::nn::Module {
   /// Cue Gate q from the pooled features, G and ℓ. Throws mvam::Error when memory is off (no gate exists).
   memory::CueGateOutput gate(const backbone::BackboneFeatures& features, const PolicyBatch& batch);
 
-  /// Parameters Stage 2 trains: recap, the backbone's injection projections, cue gate, video former and
-  /// action head (or action transformer). Everything else stays frozen.
+  /// Parameters Stage 2 trains: recap, the backbone's injection projections, cue gate, look-ahead decoder, video
+  /// former and action head (or action transformer). Everything else stays frozen.
   std::vector<at::Tensor> stage2_parameters();
 
   /// Moves every part, the frame encoder included, to `device` (the text encoder stays on the CPU: its encodings
@@ -122,6 +124,7 @@ class PolicyModelImpl : public torch::nn::Module {
   std::shared_ptr<backbone::VideoBackbone> backbone;
   memory::RecapCompressor recap{nullptr};
   memory::CueGate cue_gate{nullptr};
+  memory::ReconDecoder ahead{nullptr};
   VideoFormer video_former{nullptr};
   DiffusionActionHead action_head{nullptr};
   FlowActionTransformer action_transformer{nullptr};

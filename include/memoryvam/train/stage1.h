@@ -88,9 +88,10 @@ struct Stage1Options {
 /// self-contained).
 class Stage1ModelImpl : public torch::nn::Module {
  public:
-  /// Builds the parts the preset's run.variant needs (recap / recon / cue_gate only with memory).
+  /// Builds the parts the preset's run.variant needs (recap / recon / cue_gate only with memory; ahead, too, when
+  /// recon.ahead > 0).
   explicit Stage1ModelImpl(const core::Config& cfg);
-  /// Name prefixes of the memory group (m_mem): recap., recon., cue_gate. and the backbone's Pathway 1 weights;
+  /// Name prefixes of the memory group (m_mem): recap., recon., ahead., cue_gate. and the backbone's Pathway 1 weights;
   /// with kAttention the base group holds only attention_parameter_names() and the other backbone weights freeze.
   GroupRules group_rules(double memory_lr_mult, Stage1Trainable trainable = Stage1Trainable::kAll) const;
   /// The backbone's attention projections ("backbone.…"): every parameter of an nn::Attention or
@@ -103,13 +104,15 @@ class Stage1ModelImpl : public torch::nn::Module {
   std::shared_ptr<backbone::VideoBackbone> backbone;
   memory::RecapCompressor recap{nullptr};
   memory::ReconDecoder recon{nullptr};
+  /// The look-ahead decoder (recon.ahead > 0): Δ̂ = ahead(G, x_t) ≈ x_{t+K} − x_t. Stage 1 only: a policy has none.
+  memory::ReconDecoder ahead{nullptr};
   memory::CueGate cue_gate{nullptr};
 };
 TORCH_MODULE(Stage1Model);
 
-/// The loss terms of one batch (scalars; recon / eos undefined without memory).
+/// The loss terms of one batch (scalars; recon / eos undefined without memory, ahead without recon.ahead).
 struct Stage1Loss {
-  at::Tensor loss, video, video_mse, recon, eos;
+  at::Tensor loss, video, video_mse, recon, ahead, eos;
 };
 
 /// Computes the Stage 1 loss. text: the batch's rows of the encoded instructions. `seed` seeds the feature

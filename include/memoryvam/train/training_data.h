@@ -66,6 +66,9 @@ struct WindowBatch {
   at::Tensor step;             ///< [B] int64 t
   at::Tensor actions;          ///< [B, H_a, 7] raw actions a_t..a_{t+H_a-1} (past the end: the last action)
   at::Tensor proprio;          ///< [B, 8] raw proprio at t
+  /// With batch(..., ahead = K > 0): the history's last frame x_t and x_{t+K} (the episode's last frame past its
+  /// end), raw embeddings [B, D_clip] (or [B, P, D_clip]) — the memory's look-ahead target (memory::ReconOptions).
+  at::Tensor ahead_from, ahead_to;
 
   /// Every field on `device` (the batch is built on the CPU; a run on another device moves it once per step).
   WindowBatch to(const c10::Device& device) const;
@@ -85,8 +88,9 @@ class TrainingData {
                                 int64_t max_demos_per_file = 0);
 
   /// Builds the tensors for `windows`; history rows are frames 0..t capped at history.t_max by history.overflow.
+  /// ahead > 0 also fills ahead_from / ahead_to.
   WindowBatch batch(const std::vector<data::Window>& windows, const memory::HistoryOptions& history,
-                    int64_t action_horizon, int64_t w_eos) const;
+                    int64_t action_horizon, int64_t w_eos, int64_t ahead = 0) const;
 
   std::vector<int64_t> lengths() const;
   /// Every action [N, 7] and proprio [N, 8] row (normalisation statistics).
