@@ -186,16 +186,24 @@ TEST(Pipeline, ReproduceRunsEveryVariantAndSharesTheMemorylessPhase) {
   EXPECT_DOUBLE_EQ(*replay.rows[1][2].value, 2.0 * *replay.rows[0][2].value);  // t* doubles
 }
 
+// The tiny reproduce plan in `dir` for these backbones and variants, without the ablation, the shuffled control and
+// held-out demos.
+mvam::eval::PipelinePlan lean_plan(const Config& cfg, const std::string& dir, std::vector<std::string> backbones,
+                                   std::vector<std::string> variants) {
+  auto plan = mvam::eval::PipelinePlan::from(cfg, "reproduce");
+  plan.out_dir = dir;
+  plan.backbones = std::move(backbones);
+  plan.variants = std::move(variants);
+  plan.recon_ablation = plan.shuffled_control = false;
+  plan.heldout_demos = 0;
+  return plan;
+}
+
 TEST(Pipeline, ReproduceCountsTheShellGamesChoices) {
   mvam::test::TempDir dir;
   const Config cfg = Config::load_preset("tiny");
-  auto plan = mvam::eval::PipelinePlan::from(cfg, "reproduce");
-  plan.out_dir = dir.path();
+  auto plan = lean_plan(cfg, dir.path(), {"dit"}, {"none"});
   plan.tasks = {"shell_game", "bowl_plate"};
-  plan.backbones = {"dit"};
-  plan.variants = {"none"};
-  plan.recon_ablation = plan.shuffled_control = false;
-  plan.heldout_demos = 0;
   mvam::eval::run_pipeline(cfg, plan);
   // One row, the shell game's (bowl_plate's episodes end in no choice), counting what the episode file records.
   const auto episodes = mvam::eval::read_episodes(dir.path() + "/eval/dit_none/shell_game.json");
@@ -250,13 +258,7 @@ TEST(Pipeline, EqualComputeGivesTheMemorylessVariantItsOwnLongerStage1) {
 TEST(Pipeline, EvaluatesEachBackboneBeforeTrainingTheNext) {
   mvam::test::TempDir dir;
   const Config cfg = Config::load_preset("tiny");
-  auto plan = mvam::eval::PipelinePlan::from(cfg, "reproduce");
-  plan.out_dir = dir.path();
-  plan.backbones = {"unet", "dit"};
-  plan.variants = {"none"};
-  plan.recon_ablation = plan.shuffled_control = false;
-  plan.heldout_demos = 0;
-  mvam::eval::run_pipeline(cfg, plan);
+  mvam::eval::run_pipeline(cfg, lean_plan(cfg, dir.path(), {"unet", "dit"}, {"none"}));
   // phases.json lists phases in the order they first ran.
   std::vector<std::string> names;
   for (const auto& p : mvam::eval::read_phases(dir.path() + "/report")) names.push_back(p.name);
