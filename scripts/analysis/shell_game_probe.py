@@ -25,7 +25,11 @@ the toy's yellow pixels in the first frame; the scripted phase ends at the first
     memoryvam collect --task shell_game --episodes 1200 --resolution 64 --seed 777 --out D/shell.hdf5
     memoryvam embed --preset models/membench/full.toml --data D/shell.hdf5
     /usr/bin/python3 scripts/analysis/shell_game_probe.py D/shell.hdf5 [--probes first,perceiver,...]
-        [--target answer|start|pair] [--swaps 1 [--toy-moved]] [--limit N] [--epochs 60]
+        [--target answer|start|pair] [--swaps 1 [--toy-moved]] [--limit N] [--epochs 60] [--ahead K]
+
+`--ahead K` first trains the perceiver without the answer, on the embedding's change K frames past the scripted
+phase (the target of `recon.ahead`, docs/memory.md), and reads the answer off its prediction; `--probes ""` skips the
+label-trained probes.
 """
 import argparse
 import math

@@ -2,9 +2,9 @@
 // SIGINT / SIGTERM stop long commands cleanly. main() installs the handlers; the first signal only sets a flag
 // (and restores the default action, so a second one kills at once, unless a supervisor defers it: DeferSecondStop);
 // long loops call check_stop() between units of work — core::Progress::update() does, so every loop that shows
-// progress stops within one unit. check_stop()
-// throws Interrupted: RAII temporaries (AtomicFile, DatasetWriter) delete themselves while it unwinds, the trainer
-// writes a checkpoint of the finished step first, and main exits with 128 + the signal (130 SIGINT, 143 SIGTERM).
+// progress stops within one unit. check_stop() throws Interrupted: RAII temporaries (AtomicFile, DatasetWriter)
+// delete themselves while it unwinds, the trainer writes a checkpoint of the finished step first, and main exits
+// with 128 + the signal (130 SIGINT, 143 SIGTERM).
 #include <exception>
 #include <string>
 
