@@ -44,10 +44,10 @@ ReconTargets recon_targets(const at::Tensor& x_in, const at::Tensor& mask, const
 
 at::Tensor ahead_loss(ReconDecoderImpl& decoder, const RecapOutput& G, const at::Tensor& from, const at::Tensor& to) {
   check_shape(to, from.sizes().vec(), "look-ahead frame x_{t+K}");
-  auto token = [](const at::Tensor& x) { return x.dim() == 2 ? x.unsqueeze(1) : x.mean(1, /*keepdim=*/true); };
-  const at::Tensor x = token(from), delta = token(to) - x;  // [B, 1, D_clip]
-  const at::Tensor one_pair = torch::ones({x.size(0), 1}, x.options().dtype(torch::kBool));
-  return recon_loss(decoder.forward(G.tokens, x, G.mask), delta, one_pair);
+  // A two-frame history (x_t, x_{t+K}) per row: its one pair is the target.
+  const at::Tensor pair = torch::stack({from, to}, 1);  // [B, 2, (P,) D_clip]
+  const ReconTargets t = recon_targets(pair, torch::ones({pair.size(0), 2}, pair.options().dtype(torch::kBool)));
+  return recon_loss(decoder.forward(G.tokens, t.x_prev, G.mask), t.delta, t.mask);
 }
 
 at::Tensor recon_loss(const at::Tensor& pred, const at::Tensor& delta, const at::Tensor& mask) {

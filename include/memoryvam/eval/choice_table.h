@@ -17,8 +17,9 @@ namespace mvam::eval {
 
 /// One row per (variant, backbone, task) whose episodes carry "answer" and "choice" facts, in first-seen order:
 /// episodes; chose (choice >= 0); right (choice == answer) as a count and as % of the choices; chance % of the
-/// choices; the choices and their answers counted by option ("11 / 12 / 21", option 0 first); and, where the episodes carry "aim" (the option nearest the gripper at the end), the same for the aim
-/// over every episode. Episodes without the facts are skipped; no such episode gives a table without rows.
+/// choices; the choices and their answers counted by option ("11 / 12 / 21", option 0 first); and, where the
+/// episodes carry "aim" (the option nearest the gripper at the end), the same for the aim over every episode.
+/// Episodes without the facts are skipped; no such episode gives a table without rows.
 Table choice_table(const std::vector<metrics::EpisodeResult>& episodes);
 
 }  // namespace mvam::eval
